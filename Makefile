@@ -1,0 +1,39 @@
+# Rehap: the two commands are `make run` and `make test` (see README.md).
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+REHAP := $(VENV)/bin/rehap
+PACKAGES := routines
+DEVICE_BUILD := build/device
+INSTALLED := $(VENV)/.installed
+
+.PHONY: run test install device test-python test-device firmware-check bench clean
+
+run: install
+	@bash tools/run.sh
+
+test: install device
+	@ctest --test-dir $(DEVICE_BUILD) --output-on-failure --timeout 300
+	@tools/loopback-only $(PY) -m pytest
+
+install: $(INSTALLED)
+
+# The venv is rebuilt when a package's dependencies or the pins change.
+$(INSTALLED): constraints.txt requirements-dev.txt $(foreach p,$(PACKAGES),$(p)/pyproject.toml)
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	@$(PY) -m pip install --quiet --disable-pip-version-check -c constraints.txt -r requirements-dev.txt $(foreach p,$(PACKAGES),-e ./$(p))
+	@touch $@
+
+device:
+	@cmake -S device -B $(DEVICE_BUILD) -G Ninja -Wno-dev >/dev/null
+	@cmake --build $(DEVICE_BUILD)
+
+firmware-check:
+	@bash device/tools/firmware-check.sh
+
+bench: install
+	@$(PY) bench/routine_check.py
+
+clean:
+	rm -rf build $(VENV)
