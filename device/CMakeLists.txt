@@ -30,9 +30,14 @@ configure_file(core/envelope.hpp.in ${REHAP_GENERATED}/envelope.hpp @ONLY)
 set(REHAP_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wdouble-promotion -Wconversion -Wno-sign-conversion)
 
 file(GLOB_RECURSE REHAP_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/core/*.cpp)
-add_library(rehap_core STATIC ${REHAP_CORE_SOURCES})
-target_include_directories(rehap_core PUBLIC core ${REHAP_GENERATED})
-target_compile_options(rehap_core PRIVATE ${REHAP_WARNINGS})
+if(REHAP_CORE_SOURCES)
+  add_library(rehap_core STATIC ${REHAP_CORE_SOURCES})
+  target_include_directories(rehap_core PUBLIC core ${REHAP_GENERATED})
+  target_compile_options(rehap_core PRIVATE ${REHAP_WARNINGS})
+else()  # header-only so far
+  add_library(rehap_core INTERFACE)
+  target_include_directories(rehap_core INTERFACE core ${REHAP_GENERATED})
+endif()
 
 file(GLOB_RECURSE REHAP_HOST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/ports/host/*.cpp)
 if(REHAP_HOST_SOURCES)
