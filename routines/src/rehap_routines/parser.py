@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 from decimal import Decimal
 
-from .diagnostics import DiagnosticSink, RoutineError, Diagnostic
+from .diagnostics import Diagnostic, DiagnosticSink, RoutineError
 from .syntax import Blank, Comment, LinkMove, Number, Repeat, Routine, Statement, TimedMove, Wait
 
 MAX_LINE_LENGTH = 1000
@@ -137,11 +137,11 @@ def _number(word: _Word, what: str, line_no: int, sink: DiagnosticSink) -> Numbe
     if len(word.number) > MAX_NUMBER_LENGTH:
         sink.error(line_no, word.number_column, f"number '{word.number[:20]}' is too long (at most {MAX_NUMBER_LENGTH} characters)")
         return None
-    value = Decimal(word.number)
-    if -value.as_tuple().exponent > MAX_DECIMALS:
+    _, dot, decimals = word.number.partition(".")
+    if dot and len(decimals) > MAX_DECIMALS:
         sink.error(line_no, word.number_column, f"'{word.number}' has more than {MAX_DECIMALS} decimal places")
         return None
-    return Number(value, word.number_column)
+    return Number(Decimal(word.number), word.number_column)
 
 
 def _duration(word: _Word, what: str, line_no: int, sink: DiagnosticSink) -> Number | None:
