@@ -84,14 +84,21 @@ def test_preview_json_from_zero_and_from_a_given_pose(routine):
     assert mid == {"t": 5.0, "a": pytest.approx(20 - 10 * 0.623046875), "b": 20.0}
 
 
-def test_bad_from_is_a_usage_error(routine):
-    result = rehap("routine", "preview", routine("a1"), "--at", "1", "--from", "x")
+@pytest.mark.parametrize("start", ["x", "1_0,0", "nan,0", "1,2,3"])
+def test_bad_from_is_a_usage_error(routine, start):
+    result = rehap("routine", "preview", routine("a1"), "--at", "1", "--from", start)
     assert result.returncode == 2 and "expected A,B in degrees" in result.stderr
+
+
+@pytest.mark.parametrize("at", ["nan", "inf", "-inf", "1_0", "soon"])
+def test_preview_refuses_a_time_that_is_not_a_number(routine, at):
+    result = rehap("routine", "preview", routine("a1"), f"--at={at}", "--json")
+    assert result.returncode == 2 and "expected a time in seconds" in result.stderr and not result.stdout
 
 
 def test_reads_standard_input():
     result = rehap("routine", "check", "-", stdin="a5\n")
-    assert result.returncode == 0 and result.stdout.startswith("-: ok")
+    assert result.returncode == 0 and result.stdout == "-: ok, 1 segment, 1.301 s\n"
 
 
 def test_the_whole_library_checks_from_the_command_line():

@@ -58,14 +58,31 @@ def test_repeats_expand_and_time_adds_up_exactly():
 
 def test_too_fast_t_move_prints_the_numbers_and_the_shortest_time():
     (message,) = messages("t5a60")
-    assert message.startswith("r.rehap:1:2: too fast for the femur: 60 deg in 5 s peaks at 31.2 deg/s")
-    assert "limit 10 deg/s; the shortest allowed time is 15.62 s" in message
-    check("t15.62a60")  # the time it suggests is allowed
+    assert message == (
+        "r.rehap:1:2: too fast: in 5 s the femur moves 60 deg, peaking at 31.22 deg/s (limit 10 deg/s); "
+        "the shortest allowed time is 15.611 s"
+    )
+    check("t15.611a60")  # the time it suggests is allowed
+    assert messages("t15.610a60")
+
+
+def test_too_fast_for_both_links_is_one_message_with_the_time_that_fits_both():
+    (message,) = messages("t1a10b90")
+    assert "the femur moves 10 deg" in message and "the tibia moves 90 deg" in message
+    assert message.endswith("the shortest allowed time is 23.417 s")
+    check("t23.417a10b90")
 
 
 def test_speed_is_checked_per_link_against_the_patient():
     (message,) = messages("t30a30b60", PATIENT)
-    assert "too fast for the tibia" in message and "limit 5 deg/s" in message
+    assert "the tibia moves 60 deg" in message and "limit 5 deg/s" in message and "femur" not in message
+
+
+def test_a_start_outside_the_patients_range_must_be_moved_into_it_first():
+    (message,) = messages("t10b10", PATIENT, start=Pose(100, 0))
+    assert message == "r.rehap:1:1: the femur is at 100 deg here, outside the limits 0..70 deg: move it into range first"
+    assert messages("d5", PATIENT, start=Pose(100, 0))
+    check("t60a50\nt10b10", limits=PATIENT, start=Pose(100, 0))  # moving it in first is fine
 
 
 def test_angles_outside_the_patient_range_or_the_envelope():

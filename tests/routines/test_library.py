@@ -4,7 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from rehap_routines import check, format_routine, parse, parse_limits
+import re
+
+from rehap_routines import ENVELOPE, check, format_routine, parse, parse_limits, trajectory
 
 LIBRARY = Path(__file__).parents[2] / "routines/library"
 SAMPLES = sorted(LIBRARY.glob("*.rehap"))
@@ -14,11 +16,15 @@ EXAMPLE_LIMITS = parse_limits((LIBRARY / "patient_limits_example.json").read_tex
 @pytest.mark.parametrize("path", SAMPLES, ids=lambda p: p.name)
 def test_sample_is_valid_and_already_canonical(path):
     text = path.read_text()
-    compiled = check(text, path.name)
+    compiled = check(text, path.name, limits=ENVELOPE)  # the device's limits, up to 30 deg/s
     assert compiled.segments and compiled.duration_s > 60
     assert format_routine(parse(text)) == text
-    peak = compiled.peak_speed_deg_s()
-    assert max(peak.values()) <= 10.0
+    # Gentle enough for a patient: sampled speed never above 10 deg/s.
+    for segment in compiled.segments:
+        for start, end in ((segment.femur_start_deg, segment.femur_end_deg), (segment.tibia_start_deg, segment.tibia_end_deg)):
+            duration_s = segment.duration_ms / 1000
+            fastest = max(abs(trajectory.velocity(start, end, duration_s, duration_s * i / 90)) for i in range(91))
+            assert fastest <= 10.0, f"{path.name} line {segment.line}"
 
 
 @pytest.mark.parametrize("name", ["knee_flexion_extension", "warm_up_growing_range", "hip_and_knee_combined", "end_range_holds"])
@@ -34,4 +40,5 @@ def test_warm_up_range_grows_each_cycle():
 
 def test_the_paper_example_uses_only_the_papers_commands():
     text = (LIBRARY / "paper_table7.rehap").read_text()
-    assert all(line[0] in "abdt" for line in text.splitlines())
+    paper_command = re.compile(r"[abd][0-9]+|t[0-9]+a[0-9]+b[0-9]+")
+    assert all(paper_command.fullmatch(line) for line in text.splitlines())

@@ -65,14 +65,14 @@ def test_error_format_names_file_line_and_column():
 def test_every_error_in_a_file_is_reported_at_once():
     found = errors("q1\na\nd0\nt5\nt5a1a2\nend\nrepeat 1.5\n")
     assert [e.split(": ", 1)[0] for e in found] == [
-        "r.rehap:1:1", "r.rehap:2:2", "r.rehap:3:2", "r.rehap:4:3", "r.rehap:5:5", "r.rehap:6:1", "r.rehap:7:8",
+        "r.rehap:1:1", "r.rehap:2:2", "r.rehap:3:2", "r.rehap:4:3", "r.rehap:5:5", "r.rehap:6:1", "r.rehap:7:1", "r.rehap:7:8",
     ]
     assert "expected a number after 'a'" in found[1]
     assert "greater than 0" in found[2]
     assert "expected 'a<deg>' and/or 'b<deg>'" in found[3]
     assert "given twice" in found[4]
     assert "without a matching 'repeat'" in found[5]
-    assert "whole number" in found[6]
+    assert "never closed" in found[6] and "whole number" in found[7]
 
 
 def test_zero_and_negative_durations_are_errors():
@@ -114,5 +114,48 @@ def test_non_utf8_bytes_are_located():
     assert str(caught.value) == "x.rehap:2:3: not UTF-8 text (byte 0xff); save the routine as UTF-8"
 
 
-def test_very_long_lines_are_refused_without_scanning_them():
+def test_long_code_is_refused_but_long_comments_are_not():
     assert "longer than 1000" in errors("a1" + " " * 2000 + "x")[0]
+    assert parse("a1 ;" + "x" * 5000).body[0].comment == "x" * 5000
+
+
+def test_only_ascii_digits_are_numbers():
+    for text in ("a\u0663\u0660", "a\uff13\uff10", "t\uff15a10"):
+        assert "unexpected character" in errors(text)[0]
+
+
+def test_hints_for_decimal_commas_and_degree_signs():
+    assert "use '.' for decimals" in errors("a12,5")[0]
+    assert "plain degrees" in errors("a30\u00b0")[0]
+
+
+def test_a_bad_block_header_or_body_gives_one_error_not_a_cascade():
+    assert errors("repeat 0\na1\nend") == ["r.rehap:1:8: repeat count must be a whole number from 1 to 1000, got 0"]
+    assert errors("repeat\na1\nend") == ["r.rehap:1:7: expected a number after 'repeat' (how many times)"]
+    (only,) = errors("repeat 2\n  a500x\nend")  # and not also "this repeat block has no commands"
+    assert only.startswith("r.rehap:2:7: unexpected 'x' after 'a'")
+
+
+def test_huge_files_are_refused_up_front():
+    with pytest.raises(RoutineError, match="more than the 1048576 allowed"):
+        decode(b"a1\n" * 400_000)
+    with pytest.raises(RoutineError, match="more than 100000 lines"):
+        parse("\n" * 100_001)
+
+
+def test_a_file_full_of_errors_keeps_100_and_counts_the_rest():
+    with pytest.raises(RoutineError) as caught:
+        parse("x\n" * 5000)
+    assert len(caught.value.diagnostics) == 100 and caught.value.total == 5000
+    assert str(caught.value).endswith("... and 4900 more errors")
+
+
+def test_non_utf8_position_counts_cr_line_ends_and_characters():
+    with pytest.raises(RoutineError, match=r"^<routine>:3:2: not UTF-8"):
+        decode(b"a1\ra2\ra\xff")
+    with pytest.raises(RoutineError, match=r"^<routine>:1:8: not UTF-8"):
+        decode("; \u00e9\u00e9\u00e9\u00e9 ".encode() + b"\xff")
+
+
+def test_utf16_files_with_a_byte_order_mark_are_read():
+    assert parse(decode("a30\r\nb5\r\n".encode("utf-16"))) == parse("a30\nb5")

@@ -4,12 +4,12 @@ from decimal import Decimal
 
 from hypothesis import given, settings, strategies as st
 
-from rehap_routines import RoutineError, check, decode, format_routine, parse
+from rehap_routines import ENVELOPE, Limits, LinkLimits, Pose, RoutineError, check, compile_routine, decode, format_routine, parse, trajectory
 from rehap_routines.syntax import Blank, Comment, LinkMove, Number, Repeat, Routine, TimedMove, Wait
 
 angles = st.decimals(min_value=-200, max_value=200, places=3, allow_nan=False, allow_infinity=False).map(Number)
 durations = st.decimals(min_value=Decimal("0.001"), max_value=3600, places=3, allow_nan=False, allow_infinity=False).map(Number)
-comments = st.none() | st.text(st.characters(blacklist_categories=("Cc", "Cs", "Zl", "Zp")), max_size=20).map(str.strip)
+comments = st.none() | st.text(st.characters(blacklist_categories=("Cc", "Cs", "Zl", "Zp")), max_size=20).map(str.strip) | st.integers(1001, 1300).map(lambda n: "x" * n)  # longer than a line of code may be
 comment_lines = st.text(st.characters(blacklist_categories=("Cc", "Cs", "Zl", "Zp")), max_size=20).map(str.strip)
 
 commands = st.one_of(
@@ -85,3 +85,32 @@ def test_random_unicode_never_raises_anything_else(text):
 
 def test_decode_and_parse_agree_on_a_bom():
     assert parse(decode(b"\xef\xbb\xbfa1")) == parse("a1")
+
+
+@st.composite
+def patients(draw):
+    def link(hard):
+        low = draw(st.floats(hard.min_deg, hard.max_deg - 1))
+        high = draw(st.floats(low + 0.5, hard.max_deg))
+        return LinkLimits(min_deg=low, max_deg=high, max_speed_deg_s=draw(st.floats(0.1, 30)))
+
+    limits = Limits(femur=link(ENVELOPE.femur), tibia=link(ENVELOPE.tibia))
+    start = Pose(draw(st.floats(ENVELOPE.femur.min_deg, ENVELOPE.femur.max_deg)), draw(st.floats(ENVELOPE.tibia.min_deg, ENVELOPE.tibia.max_deg)))
+    return limits, start
+
+
+@settings(max_examples=300, deadline=None)
+@given(routines, patients())
+def test_whatever_compiles_stays_inside_the_patients_limits(routine, patient):
+    """The safety property: a routine that checks never commands an angle
+    outside the patient's range, nor a speed above the patient's limit."""
+    limits, start = patient
+    try:
+        compiled = compile_routine(routine, limits, start)
+    except RoutineError:
+        return
+    for segment in compiled.segments:
+        for link, begin, end in (("femur", segment.femur_start_deg, segment.femur_end_deg), ("tibia", segment.tibia_start_deg, segment.tibia_end_deg)):
+            mine = limits.link(link)
+            assert mine.contains(end)
+            assert trajectory.peak_speed(end - begin, segment.duration_ms / 1000) <= mine.max_speed_deg_s * (1 + 1e-9)

@@ -88,15 +88,17 @@ class CompiledRoutine:
         last = self.segments[-1]
         return Pose(last.femur_end_deg, last.tibia_end_deg)
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_starts", [s.start_ms for s in self.segments])
+
     def pose_at(self, t_s: float) -> Pose:
         """Angles of both links at t_s seconds after the routine starts."""
         t_ms = t_s * 1000.0
-        if not self.segments or t_ms <= 0:
+        if not self.segments or not t_ms > 0:
             return self.start
         if t_ms >= self.duration_ms:
             return self.end
-        starts = [s.start_ms for s in self.segments]
-        return self.segments[bisect.bisect_right(starts, t_ms) - 1].pose_at(t_ms)
+        return self.segments[bisect.bisect_right(self._starts, t_ms) - 1].pose_at(t_ms)
 
     def peak_speed_deg_s(self) -> dict[str, float]:
         return {
@@ -123,6 +125,7 @@ def _segment_count(body: tuple[Statement, ...]) -> int:
 class _Compiler:
     def __init__(self, routine: Routine, limits: Limits, start: Pose, sink: DiagnosticSink):
         self.limits = limits
+        self.link_limits = {link: limits.link(link) for link in LINKS}
         self.sink = sink
         self.pose = {"femur": start.femur_deg, "tibia": start.tibia_deg}
         self.time_ms = 0
@@ -153,7 +156,7 @@ class _Compiler:
     def run(self) -> None:
         for step in self._steps(self.routine.body):
             if isinstance(step, Wait):
-                self._emit(step.line, int(step.duration.value * 1000), dict(self.pose))
+                self._emit(step.line, int(step.duration.value * 1000), dict(self.pose), step.column)
             elif isinstance(step, LinkMove):
                 self._link_move(step)
             else:
@@ -168,7 +171,7 @@ class _Compiler:
             return  # already there: nothing to move, no time spent
         speed = self.limits.link(step.link).max_speed_deg_s
         duration_ms = _ceil_ms(trajectory.shortest_duration(target - self.pose[step.link], speed))
-        self._emit(step.line, duration_ms, {**self.pose, step.link: target})
+        self._emit(step.line, duration_ms, {**self.pose, step.link: target}, step.column)
 
     def _timed_move(self, step: TimedMove) -> None:
         targets = {
@@ -178,26 +181,36 @@ class _Compiler:
         if None in targets.values():
             return
         duration_s = float(step.duration.value)
-        too_fast = False
+        too_fast, shortest_s = [], 0.0
         for link in LINKS:
             delta = targets[link] - self.pose[link]
             speed, limit = trajectory.peak_speed(delta, duration_s), self.limits.link(link).max_speed_deg_s
             if speed > limit * (1 + 1e-9):
-                shortest = math.ceil(trajectory.shortest_duration(delta, limit) * 100) / 100
-                self.sink.error(
-                    step.line,
-                    step.duration.column,
-                    f"too fast for the {link}: {abs(delta):g} deg in {step.duration.value} s peaks at "
-                    f"{speed:.1f} deg/s, above the limit {limit:g} deg/s; the shortest allowed time is {shortest:g} s",
-                )
-                too_fast = True
-        # Keep going from the target either way, so later lines are checked from where they start.
-        if not too_fast:
-            self._emit(step.line, int(step.duration.value * 1000), targets)
-        else:
-            self.pose = targets
+                too_fast.append(f"the {link} moves {abs(delta):g} deg, peaking at {speed:.2f} deg/s (limit {limit:g} deg/s)")
+                shortest_s = max(shortest_s, trajectory.shortest_duration(delta, limit))
+        if too_fast:
+            # One message for both links, with the time that satisfies both.
+            shortest = math.ceil(shortest_s * 1000 - 1e-9) / 1000
+            self.sink.error(
+                step.line, step.duration.column,
+                f"too fast: in {step.duration.value} s {' and '.join(too_fast)}; the shortest allowed time is {shortest:g} s",
+            )
+            self.pose = targets  # go on from the target, so later lines are checked from where they start
+            return
+        self._emit(step.line, int(step.duration.value * 1000), targets, step.column)
 
-    def _emit(self, line: int, duration_ms: int, end: dict[str, float]) -> None:
+    def _emit(self, line: int, duration_ms: int, end: dict[str, float], column: int) -> None:
+        for link in LINKS:
+            # A link this step leaves where it was may still be outside the
+            # patient's range (the leg started there): holding it there is not allowed.
+            mine = self.link_limits[link]
+            if end[link] == self.pose[link] and not mine.contains(end[link]):
+                self.sink.error(
+                    line, column,
+                    f"the {link} is at {end[link]:g} deg here, outside the limits {mine.range_text()}: "
+                    f"move it into range first",
+                )
+                return
         self.segments.append(
             Segment(
                 len(self.segments), self.time_ms, duration_ms,

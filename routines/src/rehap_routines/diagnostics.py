@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-#: More than this many diagnostics in one file are counted, not printed.
+#: More than this many diagnostics in one file are counted, not kept or printed.
 MAX_REPORTED = 100
 
 
@@ -20,33 +20,43 @@ class Diagnostic:
 
 
 class RoutineError(ValueError):
-    """A routine that cannot run. Carries every diagnostic found, sorted by place."""
+    """A routine that cannot run. Carries the diagnostics found, sorted by place,
+    and how many there were in all (only the first MAX_REPORTED are kept)."""
 
-    def __init__(self, diagnostics: list[Diagnostic]):
+    def __init__(self, diagnostics: list[Diagnostic], total: int | None = None):
         self.diagnostics = sorted(diagnostics)
+        self.total = max(total or 0, len(self.diagnostics))
         super().__init__(self.report())
 
     def report(self) -> str:
-        shown = [str(d) for d in self.diagnostics[:MAX_REPORTED]]
-        hidden = len(self.diagnostics) - len(shown)
+        lines = [str(d) for d in self.diagnostics]
+        hidden = self.total - len(lines)
         if hidden > 0:
-            shown.append(f"... and {hidden} more errors")
-        return "\n".join(shown)
+            lines.append(f"... and {hidden} more errors")
+        return "\n".join(lines)
 
 
 class DiagnosticSink:
-    """Collects diagnostics for one file; one per (line, column) place."""
+    """Collects diagnostics for one file: one per (line, column) place, the
+    first MAX_REPORTED kept, the rest only counted (a huge bad file must not
+    cost memory)."""
 
     def __init__(self, filename: str):
         self.filename = filename
-        self._by_place: dict[tuple[int, int], Diagnostic] = {}
+        self._kept: list[Diagnostic] = []
+        self._places: set[tuple[int, int]] = set()
 
     def error(self, line: int, column: int, message: str) -> None:
-        self._by_place.setdefault((line, column), Diagnostic(line, column, message, self.filename))
+        if (line, column) in self._places:
+            return
+        self._places.add((line, column))
+        if len(self._kept) < MAX_REPORTED:
+            self._kept.append(Diagnostic(line, column, message, self.filename))
 
-    def __bool__(self) -> bool:
-        return bool(self._by_place)
+    @property
+    def count(self) -> int:
+        return len(self._places)
 
     def raise_if_any(self) -> None:
-        if self._by_place:
-            raise RoutineError(list(self._by_place.values()))
+        if self._places:
+            raise RoutineError(self._kept, len(self._places))

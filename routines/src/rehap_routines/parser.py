@@ -14,7 +14,9 @@ from decimal import Decimal
 from .diagnostics import Diagnostic, DiagnosticSink, RoutineError
 from .syntax import Blank, Comment, LinkMove, Number, Repeat, Routine, Statement, TimedMove, Wait
 
-MAX_LINE_LENGTH = 1000
+MAX_ROUTINE_BYTES = 1 << 20  # a 10,000-line routine is ~150 KB
+MAX_LINES = 100_000
+MAX_LINE_LENGTH = 1000  # of a line's code, before any comment and not counting indentation
 MAX_DECIMALS = 3
 MAX_NUMBER_LENGTH = 12
 MAX_DURATION_S = Decimal(3600)  # one t move or one wait; a whole session is bounded in compile
@@ -29,25 +31,33 @@ _TOKEN = re.compile(
   | (?P<stray>[+-]?(?:\d+(?:\.\d*)?|\.\d+))
   | (?P<bad>.)
     """,
-    re.VERBOSE,
+    re.VERBOSE | re.ASCII,  # only 0-9 are digits: a look-alike must never become an angle
 )
 _LINE_BREAK = re.compile(r"\r\n|\r|\n")
 _COMMANDS = "a, b, d, t, repeat or end"
 
 
+def _too_big(size: int, filename: str) -> RoutineError:
+    return RoutineError([Diagnostic(1, 1, f"the routine is {size} bytes, more than the {MAX_ROUTINE_BYTES} allowed", filename)])
+
+
 def decode(data: bytes, filename: str = "<routine>") -> str:
-    """Bytes of a routine file -> text. UTF-8, with or without a byte-order mark."""
+    """Bytes of a routine file -> text: UTF-8 with or without a byte-order mark,
+    or UTF-16 with one (Windows Notepad's "Unicode")."""
+    if len(data) > MAX_ROUTINE_BYTES:
+        raise _too_big(len(data), filename)
+    encoding = "utf-8"
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
+    elif data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        encoding = "utf-16"
     try:
-        return data.decode("utf-8")
+        return data.decode(encoding)
     except UnicodeDecodeError as exc:
-        before = data[: exc.start]
-        line = before.count(b"\n") + 1
-        column = exc.start - (before.rfind(b"\n") + 1) + 1
-        raise RoutineError(
-            [Diagnostic(line, column, f"not UTF-8 text (byte 0x{data[exc.start]:02x}); save the routine as UTF-8", filename)]
-        ) from None
+        before = data[: exc.start].decode(encoding, errors="replace")
+        lines = _LINE_BREAK.split(before)
+        message = f"not {encoding.upper()} text (byte 0x{data[exc.start]:02x}); save the routine as UTF-8"
+        raise RoutineError([Diagnostic(len(lines), len(lines[-1]) + 1, message, filename)]) from None
 
 
 class _Word:
@@ -64,10 +74,13 @@ class _Word:
 
 
 class _Frame:
-    """An open repeat block (or the routine's top level)."""
+    """An open repeat block (or the routine's top level). A block whose
+    header was wrong is still opened, so its `end` matches it, but it is
+    never added to the routine."""
 
-    def __init__(self, opener: tuple[int, int, Number, str | None] | None):
+    def __init__(self, opener: tuple[int, int, Number | None, str | None] | None, errors_before: int = 0):
         self.opener = opener
+        self.errors_before = errors_before
         self.body: list[Statement] = []
 
     def add(self, statement: Statement) -> None:
@@ -85,13 +98,19 @@ class _Frame:
 def parse(text: str, filename: str = "<routine>") -> Routine:
     """Parses routine text; raises RoutineError with every syntax error found."""
     sink = DiagnosticSink(filename)
+    if len(text) > MAX_ROUTINE_BYTES:
+        raise _too_big(len(text), filename)
     if text.startswith("\ufeff"):
         text = text[1:]
+    lines = _LINE_BREAK.split(text)
+    if len(lines) > MAX_LINES:
+        raise RoutineError([Diagnostic(MAX_LINES + 1, 1, f"the routine has more than {MAX_LINES} lines", filename)])
     stack = [_Frame(None)]
-    for line_no, raw in enumerate(_LINE_BREAK.split(text), start=1):
+    for line_no, raw in enumerate(lines, start=1):
         line = raw.rstrip(" \t")
-        if len(line) > MAX_LINE_LENGTH:
-            sink.error(line_no, MAX_LINE_LENGTH + 1, f"line is longer than {MAX_LINE_LENGTH} characters")
+        code = line.partition(";")[0].strip(" \t")
+        if len(code) > MAX_LINE_LENGTH:
+            sink.error(line_no, 1, f"the line's commands are longer than {MAX_LINE_LENGTH} characters")
             continue
         words, comment = _tokens(line, line_no, sink)
         if words is None:
@@ -123,11 +142,15 @@ def _tokens(line: str, line_no: int, sink: DiagnosticSink) -> tuple[list[_Word] 
             sink.error(line_no, column, f"expected a command ({_COMMANDS}) before the number '{match.group()}'")
             return None, None
         else:
-            char = match.group()
-            shown = repr(char) if char.isprintable() else f"U+{ord(char):04X}"
-            sink.error(line_no, column, f"unexpected character {shown}; expected a command ({_COMMANDS}) or ';' comment")
+            sink.error(line_no, column, _unexpected(match.group()))
             return None, None
     return words, comment
+
+
+def _unexpected(char: str) -> str:
+    shown = repr(char) if char.isprintable() else f"U+{ord(char):04X}"
+    hint = {",": " (use '.' for decimals: 12.5)", "°": " (angles are plain degrees: a30)"}.get(char, "")
+    return f"unexpected character {shown}{hint}; expected a command ({_COMMANDS}) or ';' comment"
 
 
 def _number(word: _Word, what: str, line_no: int, sink: DiagnosticSink) -> Number | None:
@@ -168,11 +191,12 @@ def _statement(words: list[_Word], comment: str | None, line_no: int, stack: lis
         _timed_move(head, rest, comment, line_no, frame, sink)
         return
     if letters == "repeat":
+        errors_before = sink.count
         count = _repeat_count(head, line_no, sink)
-        if _no_more(rest, "repeat", line_no, sink) and count is not None:
-            if len(stack) > MAX_NESTING:
-                sink.error(line_no, head.column, f"repeat blocks are nested deeper than {MAX_NESTING}")
-            stack.append(_Frame((line_no, head.column, count, comment)))
+        _no_more(rest, "repeat", line_no, sink)
+        if len(stack) > MAX_NESTING:
+            sink.error(line_no, head.column, f"repeat blocks are nested deeper than {MAX_NESTING}")
+        stack.append(_Frame((line_no, head.column, count, comment), errors_before))
         return
     if letters == "end":
         if head.number is not None:
@@ -186,8 +210,11 @@ def _statement(words: list[_Word], comment: str | None, line_no: int, stack: lis
         block = stack.pop()
         opener_line, opener_column, count, opener_comment = block.opener
         body = block.finish()
+        if sink.count > block.errors_before:
+            return  # its header or body is wrong and already reported
         if not any(not isinstance(s, (Comment, Blank)) for s in body):
             sink.error(opener_line, opener_column, "this repeat block has no commands")
+            return
         stack[-1].add(Repeat(count, body, opener_comment, comment, opener_line, opener_column))
         return
     if letters in ("a", "b"):

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import re
 import sys
 from pathlib import Path
 
@@ -34,12 +36,24 @@ def _limits(path: str | None) -> Limits:
         raise _Failure(str(exc)) from None
 
 
+_DEGREES = r"\s*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)\s*"
+
+
 def _pose(text: str) -> Pose:
-    try:
-        femur, tibia = (float(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected A,B in degrees (e.g. 10,45), got {text!r}") from None
+    if not re.fullmatch(f"{_DEGREES},{_DEGREES}", text):
+        raise argparse.ArgumentTypeError(f"expected A,B in degrees (e.g. 10,45), got {text!r}")
+    femur, tibia = (float(part) for part in text.split(","))
     return Pose(femur, tibia)
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or "_" in text:
+        raise argparse.ArgumentTypeError(f"expected a time in seconds, got {text!r}")
+    return value
 
 
 def _compile(path: str, limits: Limits, start: Pose):
@@ -69,8 +83,12 @@ def _check(args: argparse.Namespace) -> int:
             failed += 1
             continue
         if not args.quiet:
-            print(f"{path}: ok, {len(compiled.segments)} segments, {_duration_text(compiled.duration_s)}")
+            print(f"{path}: ok, {_segments_text(len(compiled.segments))}, {_duration_text(compiled.duration_s)}")
     return 1 if failed else 0
+
+
+def _segments_text(count: int) -> str:
+    return f"{count} segment" if count == 1 else f"{count} segments"
 
 
 def _duration_text(seconds: float) -> str:
@@ -100,7 +118,7 @@ def _info(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(info))
     else:
-        print(f"{args.file}: {_duration_text(compiled.duration_s)}, {len(compiled.segments)} segments")
+        print(f"{args.file}: {_duration_text(compiled.duration_s)}, {_segments_text(len(compiled.segments))}")
         print(f"  peak speed: femur {peak['femur']:.2f} deg/s, tibia {peak['tibia']:.2f} deg/s")
         print(f"  ends at: a{compiled.end.femur_deg:g} b{compiled.end.tibia_deg:g}")
     return 0
@@ -145,7 +163,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 
     preview = actions.add_parser("preview", help="angles of both links at a time")
     preview.add_argument("file", metavar="FILE")
-    preview.add_argument("--at", type=float, required=True, metavar="SECONDS")
+    preview.add_argument("--at", type=_seconds, required=True, metavar="SECONDS")
     preview.add_argument("--json", action="store_true")
     common(preview)
     preview.set_defaults(run=_guarded(_preview))

@@ -12,7 +12,8 @@ curve is monotonic, and its shape factor has the closed-form derivatives
     ds2-rate: 1260 s^3 (1-s)^4 (4 - 9 s)
 
 The firmware (device/core/control/trajectory.hpp) evaluates the same
-polynomial in float and must pass routines/vectors/trajectory.json.
+function in float; both must pass routines/vectors/trajectory.json, which
+is computed exactly in rational arithmetic.
 """
 
 from __future__ import annotations
@@ -63,7 +64,8 @@ def position(start: float, end: float, duration_s: float, t_s: float) -> float:
     """Angle at time t_s (seconds since the move began) of a move start -> end."""
     if t_s >= duration_s:
         return end  # exact at the end, whatever rounding the polynomial has
-    return (end - start) * shape(t_s / duration_s) + start
+    angle = (end - start) * shape(t_s / duration_s) + start
+    return min(max(angle, min(start, end)), max(start, end))  # rounding never overshoots
 
 
 def velocity(start: float, end: float, duration_s: float, t_s: float) -> float:
