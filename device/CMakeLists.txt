@@ -47,21 +47,37 @@ if(REHAP_HOST_SOURCES)
   target_compile_options(rehap_host PRIVATE ${REHAP_WARNINGS})
 endif()
 
+# The simulator's physics model of leg, robot and motors (host only, double).
+find_package(nlohmann_json 3 REQUIRED)
+file(GLOB REHAP_PLANT_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/sim/plant/*.cpp)
+if(REHAP_PLANT_SOURCES)
+  add_library(rehap_plant STATIC ${REHAP_PLANT_SOURCES})
+  target_include_directories(rehap_plant PUBLIC sim/plant)
+  target_link_libraries(rehap_plant PUBLIC rehap_core nlohmann_json::nlohmann_json)
+  target_compile_options(rehap_plant PRIVATE ${REHAP_WARNINGS})
+endif()
+
 include(CTest)
 if(BUILD_TESTING)
   find_package(GTest REQUIRED)
-  find_package(nlohmann_json 3 REQUIRED)
   include(GoogleTest)
   file(GLOB REHAP_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/*.cpp)
   add_executable(device_tests ${REHAP_TEST_SOURCES})
   target_link_libraries(device_tests PRIVATE rehap_core GTest::gtest_main nlohmann_json::nlohmann_json)
-  if(TARGET rehap_host)
-    target_link_libraries(device_tests PRIVATE rehap_host)
-  endif()
+  foreach(lib rehap_host rehap_plant)
+    if(TARGET ${lib})
+      target_link_libraries(device_tests PRIVATE ${lib})
+    endif()
+  endforeach()
   target_compile_definitions(device_tests PRIVATE
     REHAP_REPO_ROOT="${REHAP_REPO_ROOT}"
     REHAP_TRAJECTORY_VECTORS="${REHAP_REPO_ROOT}/routines/vectors/trajectory.json")
   gtest_discover_tests(device_tests DISCOVERY_TIMEOUT 60)
+
+  # The checked-in vectors are exactly what their generators write.
+  find_package(Python3 REQUIRED COMPONENTS Interpreter)
+  add_test(NAME vectors_protocol_current COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/vectors/make_protocol_vectors.py --check)
+  add_test(NAME vectors_trajectory_current COMMAND Python3::Interpreter ${REHAP_REPO_ROOT}/routines/vectors/make_trajectory_vectors.py --check)
 
   # Each fuzz/*.cpp is its own executable, built with the core under
   # AddressSanitizer + UndefinedBehaviorSanitizer, and run as a test.

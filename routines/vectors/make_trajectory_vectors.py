@@ -3,9 +3,11 @@
 Computed in rational arithmetic, independently of the float code under test,
 so both the Python package and the C++ firmware are checked against the
 formula itself. Run: python routines/vectors/make_trajectory_vectors.py
+(--check: exit 1 if trajectory.json is not what this script writes).
 """
 
 import json
+import sys
 from fractions import Fraction as F
 from pathlib import Path
 
@@ -63,7 +65,12 @@ def main():
         "vectors": vectors,
     }
     out = Path(__file__).with_name("trajectory.json")
-    out.write_text(json.dumps(doc, indent=1) + "\n")
+    text = json.dumps(doc, indent=1) + "\n"
+    if "--check" in sys.argv[1:]:
+        if out.read_text() != text:
+            sys.exit(f"{out} is stale: run {Path(__file__).name}")
+        return
+    out.write_text(text)
 
 
 if __name__ == "__main__":

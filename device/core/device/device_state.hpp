@@ -1,6 +1,11 @@
 // The device's states (DESIGN §6). BOOT -> LOCKED -> IDLE <-> RUNNING <-> HELD;
 // FAULT from anywhere, latched until the host clears it (and then LOCKED,
 // never straight back to motion). The numeric values are on the wire.
+//
+// The motors may be driven only in IDLE, RUNNING and HELD; in BOOT, LOCKED
+// and FAULT the PD task calls MotorOutput::disable() every period. Which
+// command leads where, and every refusal: state_machine.hpp and README.md
+// beside this file.
 #pragma once
 
 #include <cstdint>

@@ -1,0 +1,135 @@
+// "rehap": our link controller, built to track the paper's trajectory more
+// closely than the paper's fuzzy PD, on the same plant.
+//
+//   duty = slew( clamp( deadzone( ff + fb ) ) )
+//
+//   ff = kv_ff * v_ref                       back-EMF: a DC motor's duty
+//      + ka_ff * a_ref                         is torque/stall + speed/no-load
+//      + w * |g| * (lifting ? k_lift : k_lower) gravity through the worm
+//      + w * coulomb_duty                    friction
+//   fb = kp e + ki integral(e) + kd (v_ref - v)
+//
+// with e = r - y, r evaluated every PD period (no staircase) and v_ref the
+// trajectory's analytic speed, so the D term never sees a kick. The
+// feed-forward does most of the work; the PID only corrects the model's
+// error, which lets its gains stay low (quiet, no limit cycles).
+//
+// Gravity through a self-locking worm: g = tau_hold / tau_stall is the
+// leg model's holding torque as a fraction of the joint's stall torque. At
+// rest the worm holds the leg by itself, so no gravity duty is spent (no
+// heating while holding). Lifting, the motor supplies the whole load
+// (k_lift = 1); lowering, the worm does not back-drive, so the motor still
+// drives the link down, against the worm's load-dependent friction: a small
+// duty in the direction of motion (k_lower ~ tan(rho - lambda) /
+// tan(rho + lambda), 0.15 for a worm of 40 % lifting efficiency). w =
+// clamp(v_ref / direction_band, -1, 1) is the direction of motion, smoothed
+// so the feed-forward fades in and out instead of switching.
+//
+// Dead zone: the H-bridge and motor do nothing below deadzone_duty; a
+// command u maps to sign(u) (deadzone * min(1, |u| / deadzone_ramp) +
+// (1 - deadzone) |u|), continuous and monotonic, so small corrections are
+// not lost and zero stays zero.
+//
+// Anti-windup: the integrator only integrates when the output is not
+// saturated, or when the error would drive it out of saturation
+// (conditional integration), and its contribution is clamped to
+// integral_limit_duty. Within hold_band_deg of a still reference the output
+// is zero and the integrator frozen: the worm holds better than a dithering
+// motor does.
+//
+// Clamp: |duty| <= max_duty; slew: |d duty / dt| <= max_slew_duty_s.
+//
+// Cost: the leg model's two cosines are most of a period's soft-float work,
+// and the angles move at most 0.075 deg per PD period, so the holding torque
+// is re-evaluated only when either angle has moved more than
+// kGravityRefreshDeg since the last evaluation: its error stays below
+// sin(0.25 deg) = 0.44 % of the largest torque.
+#pragma once
+
+#include "control/controller.hpp"
+#include "control/leg_model.hpp"
+#include "hal/hardware.hpp"
+
+namespace rehap::control {
+
+class RehapPid final : public Controller {
+ public:
+  struct Config {
+    hal::Link link;
+    // Feedback (duty per deg, per deg s, per deg/s).
+    float kp_per_deg;
+    float ki_per_deg_s;
+    float kd_per_deg_s;
+    float integral_limit_duty;
+    // Feed-forward.
+    float kv_ff_per_deg_s;     // 1 / no-load joint speed
+    float ka_ff_per_deg_s2;    // inertia; 0 by default (tiny at these speeds)
+    float stall_torque_nm;     // at the joint, after all gearing
+    float gravity_lift_gain;   // k_lift
+    float gravity_lower_gain;  // k_lower
+    float coulomb_duty;        // friction, as a duty
+    float direction_band_deg_s;  // |v_ref| above which w = +-1
+    // Output stage.
+    float deadzone_duty;
+    float deadzone_ramp_duty;
+    float hold_band_deg;
+    float max_duty;
+    float max_slew_duty_s;
+    float nominal_dt_s;
+  };
+
+  static constexpr float kGravityRefreshDeg = 0.25f;
+
+  static Config femur_defaults();
+  static Config tibia_defaults();
+
+  explicit RehapPid(const Config& config) { configure(config); }
+
+  // New gains; also resets (reciprocals of the divisors are precomputed
+  // here: a soft-float divide costs several multiplies).
+  void configure(const Config& config);
+  const Config& config() const { return config_; }
+  // The patient's leg; without one the gravity feed-forward is zero.
+  void set_leg(const LegModel& leg) {
+    leg_ = leg;
+    load_valid_ = false;
+  }
+  const LegModel& leg() const { return leg_; }
+
+  void reset() override;
+  float update(const JointSample& sample, float dt_s) override;
+  ControllerKind kind() const override { return ControllerKind::kRehap; }
+
+  // Parts of the last output, for telemetry and tests.
+  float feedforward_duty() const { return feedforward_; }
+  float gravity_duty() const { return gravity_; }
+  float integral_duty() const { return integral_duty_; }
+  bool saturated() const { return saturated_; }
+
+  // The gravity feed-forward alone, as a duty (exposed for tests).
+  float gravity_feedforward(const JointSample& sample) const;
+
+ private:
+  float compensate_deadzone(float u) const;
+  float direction(float reference_deg_s) const;
+  float gravity_feedforward(float load, float w) const;
+  float load_fraction(float femur_deg, float tibia_deg) const;
+  float cached_load_fraction(const JointSample& sample);
+
+  Config config_;
+  float inv_stall_torque_ = 0.0f;
+  float inv_direction_band_ = 0.0f;
+  float inv_deadzone_ramp_ = 0.0f;
+  bool load_valid_ = false;
+  float load_femur_deg_ = 0.0f;
+  float load_tibia_deg_ = 0.0f;
+  float load_ = 0.0f;  // holding torque / stall torque at those angles
+  LegModel leg_{};
+  float integral_duty_ = 0.0f;  // ki * integral(e), kept as a duty
+  float last_duty_ = 0.0f;
+  float feedforward_ = 0.0f;
+  float gravity_ = 0.0f;
+  bool saturated_ = false;
+};
+
+}  // namespace rehap::control

@@ -1,0 +1,300 @@
+// The Device: construction, the task table and the control loop. Commands
+// are in device_commands.cpp, reports and events in device_reports.cpp.
+#include "device/device.hpp"
+
+namespace rehap::device {
+
+using safety::FaultCode;
+using safety::is_finite;
+
+bool DeviceOptions::valid() const {
+  for (const LinkCalibration& c : calibration) {
+    if (!is_finite(c.counts_per_deg) || !(safety::abs_f(c.counts_per_deg) > 0.0f) ||
+        !is_finite(c.zero_offset_deg)) {
+      return false;
+    }
+  }
+  return error_period_us > 0 && pd_period_us > 0 && trajectory_period_us > 0 &&
+         comm_period_us > 0 && velocity_window_us >= pd_period_us && safety.valid() &&
+         resistance.valid() && motion.hold_ramp_s > 0.0f && motion.resume_ramp_s > 0.0f &&
+         motion.backoff_speed_deg_s > 0.0f && motion.backoff_min_duration_s > 0.0f &&
+         report_rate_hz <= 1000000u / pd_period_us &&
+         velocity_window_us <= (Device::kVelocitySamples - 1) * pd_period_us;
+}
+
+Device::Device(hal::Clock& clock, hal::EncoderInput& encoders, hal::MotorOutput& motors,
+               hal::ByteLink& link, hal::Watchdog& watchdog, uint32_t boot_id)
+    : clock_(clock),
+      encoders_(encoders),
+      motors_(motors),
+      watchdog_(watchdog),
+      boot_id_(boot_id),
+      tasks_(clock),
+      link_(link),
+      controllers_{control::LinkControllers(hal::Link::kFemur),
+                   control::LinkControllers(hal::Link::kTibia)} {
+  // The motors are off from the first instruction the core runs.
+  motors_.disable();
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    soft_[i] = safety::hard_envelope(static_cast<hal::Link>(i));
+  }
+  apply_safety_limits();
+}
+
+bool Device::set_options(const DeviceOptions& options) {
+  if (started_ || !options.valid()) return false;
+  options_ = options;
+  apply_safety_limits();
+  return true;
+}
+
+void Device::apply_safety_limits() {
+  const float cpd[hal::kLinkCount] = {options_.calibration[0].counts_per_deg,
+                                      options_.calibration[1].counts_per_deg};
+  supervisor_.configure(options_.safety, soft_, cpd,
+                        static_cast<float>(options_.pd_period_us) * 1.0e-6f);
+  queue_.set_limits(soft_);
+  executor_.set_limits(soft_);
+  executor_.set_timing(options_.motion);
+}
+
+void Device::start() {
+  if (started_) return;
+  started_ = true;
+  motors_.disable();
+  using sched::Task;
+  sched::TaskConfig error = sched::default_task_config(Task::kError);
+  error.period_us = options_.error_period_us;
+  error.deadline_us = options_.pd_period_us;
+  sched::TaskConfig pd = sched::default_task_config(Task::kPd);
+  pd.period_us = options_.pd_period_us;
+  sched::TaskConfig trajectory = sched::default_task_config(Task::kTrajectory);
+  trajectory.period_us = options_.trajectory_period_us;
+  sched::TaskConfig comm = sched::default_task_config(Task::kComm);
+  comm.period_us = options_.comm_period_us;
+  tasks_.add(error, &Device::error_task, this);
+  tasks_.add(pd, &Device::pd_task, this);
+  tasks_.add(trajectory, &Device::trajectory_task, this);
+  tasks_.add(comm, &Device::comm_task, this);
+
+  report_period_us_ = options_.report_rate_hz > 0 ? 1000000u / options_.report_rate_hz : 0u;
+  sample_encoders();
+  executor_.hold_still(measured_deg_);
+  queue_.flush(measured_deg_);
+  const uint32_t now = clock_.now_us();
+  last_report_us_ = now;
+  last_heartbeat_us_ = now;
+  supervisor_.host_contact(now);
+  machine_.boot_complete();
+  tasks_.start();
+  send_heartbeat();
+}
+
+void Device::poll() {
+  if (!started_) return;
+  tasks_.poll();
+  if (tasks_.overrun_flag()) {
+    // Timing is what every check relies on: with the motors enabled a
+    // missed deadline is a fault; with them off it is only counted.
+    if (machine_.motors_allowed()) {
+      enter_fault(FaultCode::kTaskOverrun, safety::kNoLink,
+                  static_cast<float>(tasks_.total_misses()));
+    }
+    tasks_.clear_overrun_flag();
+  }
+  if (tasks_.all_deadlines_met()) watchdog_.kick();
+}
+
+void Device::on_encoder_edge() { encoder_edges_ = encoder_edges_ + 1u; }
+
+void Device::emergency_stop() { enter_fault(FaultCode::kEmergencyStop, safety::kNoLink, 0.0f); }
+
+// ---------------------------------------------------------------------------
+// Tasks
+
+void Device::error_task(void* self) { static_cast<Device*>(self)->sample_encoders(); }
+void Device::pd_task(void* self) { static_cast<Device*>(self)->run_pd(); }
+void Device::trajectory_task(void* self) { static_cast<Device*>(self)->run_trajectory(); }
+void Device::comm_task(void* self) { static_cast<Device*>(self)->run_comm(); }
+
+void Device::sample_encoders() {
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    const hal::Link link = static_cast<hal::Link>(i);
+    const LinkCalibration& cal = options_.calibration[i];
+    count_[i] = encoders_.count(link);
+    quadrature_error_[i] = encoders_.quadrature_error(link);
+    measured_deg_[i] = cal.zero_offset_deg + static_cast<float>(count_[i]) / cal.counts_per_deg;
+    error_deg_[i] = executor_.reference_deg(i) - measured_deg_[i];
+  }
+}
+
+void Device::estimate_velocity(uint32_t now_us) {
+  velocity_time_us_[velocity_head_] = now_us;
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) velocity_angle_[velocity_head_][i] = measured_deg_[i];
+  const size_t newest = velocity_head_;
+  velocity_head_ = (velocity_head_ + 1) % kVelocitySamples;
+  if (velocity_filled_ < kVelocitySamples) ++velocity_filled_;
+  // The oldest sample inside the window (at least one period back).
+  size_t back = 1;
+  while (back + 1 < velocity_filled_ &&
+         now_us - velocity_time_us_[(newest + kVelocitySamples - back - 1) % kVelocitySamples] <=
+             options_.velocity_window_us) {
+    ++back;
+  }
+  if (velocity_filled_ < 2) {
+    velocity_deg_s_[0] = velocity_deg_s_[1] = 0.0f;
+    return;
+  }
+  const size_t oldest = (newest + kVelocitySamples - back) % kVelocitySamples;
+  const uint32_t span_us = now_us - velocity_time_us_[oldest];
+  if (span_us == 0) return;
+  const float span_s = static_cast<float>(span_us) * 1.0e-6f;
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    velocity_deg_s_[i] = (measured_deg_[i] - velocity_angle_[oldest][i]) / span_s;
+  }
+}
+
+safety::SupervisorInput Device::supervisor_input(uint32_t now_us) const {
+  safety::SupervisorInput in;
+  in.now_us = now_us;
+  in.motors_enabled = machine_.motors_allowed();
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    safety::LinkSample& s = in.link[i];
+    s.measured_deg = measured_deg_[i];
+    s.measured_velocity_deg_s = velocity_deg_s_[i];
+    s.reference_deg = executor_.reference_deg(i);
+    s.reference_velocity_deg_s = executor_.reference_velocity_deg_s(i);
+    s.duty = duty_[i];
+    s.count = count_[i];
+    s.quadrature_error = quadrature_error_[i];
+  }
+  return in;
+}
+
+void Device::compute_duties(bool motors_allowed) {
+  const float dt_s = static_cast<float>(options_.pd_period_us) * 1.0e-6f;
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    if (!motors_allowed) {
+      duty_[i] = 0.0f;
+      continue;
+    }
+    const uint8_t other = static_cast<uint8_t>(1 - i);
+    control::JointSample sample;
+    sample.reference_deg = executor_.reference_deg(i);
+    sample.reference_deg_s = executor_.reference_velocity_deg_s(i);
+    sample.measured_deg = measured_deg_[i];
+    sample.measured_deg_s = velocity_deg_s_[i];
+    sample.partner_deg = executor_.settled() ? measured_deg_[other] : executor_.reference_deg(other);
+    duty_[i] = controllers_[i].active().update(sample, dt_s);
+  }
+}
+
+void Device::run_pd() {
+  const uint32_t now = clock_.now_us();
+  const uint32_t dt_us = pd_primed_ ? now - last_pd_us_ : options_.pd_period_us;
+  last_pd_us_ = now;
+  pd_primed_ = true;
+  sample_encoders();
+  estimate_velocity(now);
+
+  const bool allowed = machine_.motors_allowed() && !supervisor_.latched();
+  if (allowed) {
+    executor_.step(dt_us, queue_);
+    // The host fell silent: hold first (a USB hiccup ends in a pause); the
+    // supervisor faults at host_fault_ms.
+    if (machine_.state() == DeviceState::kRunning && supervisor_.host_hold_due(now)) hold_job();
+  } else {
+    executor_.hold_still(measured_deg_);
+  }
+  compute_duties(allowed);
+
+  // Patient resistance: only while the job moves the leg along its path.
+  if (allowed && machine_.state() == DeviceState::kRunning &&
+      executor_.mode() == MotionExecutor::Mode::kOnPath) {
+    uint8_t mask = 0;
+    for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+      const float predicted =
+          controller_kind_ == control::ControllerKind::kRehap
+              ? controllers_[i].rehap().feedforward_duty()
+              : resistance_.model_duty(i, executor_.reference_velocity_deg_s(i));
+      if (resistance_.update(i, now, executor_.direction(i) != 0.0f, duty_[i], predicted,
+                             executor_.reference_deg(i), measured_deg_[i],
+                             executor_.reference_velocity_deg_s(i))) {
+        mask = static_cast<uint8_t>(mask | (1u << i));
+      }
+    }
+    if (mask != 0) {
+      back_off(mask);
+      compute_duties(allowed);  // the push stops in this very period
+    }
+  }
+
+  const safety::FaultRecord& fault = supervisor_.check(supervisor_input(now));
+  if (fault.code != FaultCode::kNone) {
+    if (machine_.state() != DeviceState::kFault) enter_fault(fault.code, fault.link, fault.value);
+    motors_.disable();
+    duty_[0] = duty_[1] = 0.0f;
+    return;
+  }
+  if (!allowed) {
+    motors_.disable();  // refreshed every period: off unless driven
+    return;
+  }
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) motors_.set_duty(static_cast<hal::Link>(i), duty_[i]);
+
+  if (executor_.segments_completed() != completed_seen_) {
+    completed_seen_ = executor_.segments_completed();
+    counters_.last_completed_segment_id = executor_.last_completed_id();
+    emit_simple(protocol::MessageType::kSegmentCompleted, executor_.last_completed_id());
+  }
+}
+
+void Device::run_trajectory() {
+  switch (machine_.state()) {
+    case DeviceState::kIdle:
+      if (!queue_.empty()) start_next_segment();
+      break;
+    case DeviceState::kRunning:
+      if (executor_.settled() && !executor_.has_segment()) {
+        if (!queue_.empty()) {
+          start_next_segment();
+        } else {
+          machine_.run_finished();
+        }
+      }
+      break;
+    case DeviceState::kHeld:
+      if (!executor_.settled()) break;
+      if (machine_.cancel_pending()) {
+        executor_.hold_still(executor_.reference_deg());
+        queue_.flush(executor_.reference_deg());
+        machine_.cancel_complete();
+        hold_reached_sent_ = true;
+        break;
+      }
+      if (!hold_reached_sent_) {
+        hold_reached_sent_ = true;
+        emit_simple(protocol::MessageType::kHoldReached, 0);
+      }
+      break;
+    default:
+      break;
+  }
+}
+
+void Device::enter_fault(FaultCode code, uint8_t link, float value) {
+  // Motors first: everything else is bookkeeping.
+  motors_.disable();
+  duty_[0] = duty_[1] = 0.0f;
+  const uint32_t now = clock_.now_us();
+  supervisor_.trip(code, link, value, now);
+  if (machine_.state() == DeviceState::kFault) return;
+  machine_.fault();
+  queue_.flush(measured_deg_);
+  executor_.hold_still(measured_deg_);
+  resistance_.reset();
+  ++counters_.faults_raised;
+  emit_fault(supervisor_.fault());
+}
+
+}  // namespace rehap::device

@@ -1,0 +1,221 @@
+// The safety supervisor; see supervisor.hpp and device/FAULTS.md.
+#include "safety/supervisor.hpp"
+
+namespace rehap::safety {
+
+namespace {
+
+bool positive(float x) { return is_finite(x) && x > 0.0f; }
+
+// Microseconds to whole milliseconds, as the thresholds are stated.
+uint32_t elapsed_ms(uint32_t now_us, uint32_t since_us) { return (now_us - since_us) / 1000u; }
+
+}  // namespace
+
+bool SafetyConfig::valid() const {
+  return is_finite(hard_envelope_margin_deg) && hard_envelope_margin_deg >= 0.0f &&
+         is_finite(soft_limit_margin_deg) && soft_limit_margin_deg >= 0.0f &&
+         is_finite(overspeed_factor) && overspeed_factor >= 1.0f && overspeed_time_ms > 0 &&
+         positive(following_min_deg) && positive(following_deg_at_vmax) &&
+         following_time_ms > 0 && positive(stall_duty) && stall_duty <= 1.0f &&
+         stall_time_ms > 0 && stall_counts >= 0 && positive(runaway_duty) &&
+         runaway_duty <= 1.0f && positive(runaway_speed_deg_s) && runaway_time_ms > 0 &&
+         encoder_jump_counts > 0 && positive(encoder_jump_speed_deg_s) && host_hold_ms > 0 &&
+         host_fault_ms > host_hold_ms;
+}
+
+uint32_t Supervisor::Debounce::update(bool condition, uint32_t now_us) {
+  if (!condition) {
+    active = false;
+    return 0;
+  }
+  if (!active) {
+    active = true;
+    since_us = now_us;
+  }
+  return elapsed_ms(now_us, since_us);
+}
+
+Supervisor::Supervisor() {
+  const LinkLimits soft[hal::kLinkCount] = {hard_envelope(hal::Link::kFemur),
+                                            hard_envelope(hal::Link::kTibia)};
+  const float counts_per_deg[hal::kLinkCount] = {1.0f, 1.0f};
+  configure(SafetyConfig{}, soft, counts_per_deg, 0.0025f);
+}
+
+void Supervisor::configure(const SafetyConfig& config, const LinkLimits soft[hal::kLinkCount],
+                           const float counts_per_deg[hal::kLinkCount], float pd_period_s) {
+  config_ = config;
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    soft_[i] = soft[i];
+    hard_[i] = hard_envelope(static_cast<hal::Link>(i));
+    counts_per_deg_[i] = counts_per_deg[i];
+    const float by_speed = config.encoder_jump_speed_deg_s * pd_period_s * abs_f(counts_per_deg[i]);
+    jump_threshold_counts_[i] = max_f(static_cast<float>(config.encoder_jump_counts), by_speed);
+    monitors_[i].have_count = false;
+  }
+  restart_motion_monitors();
+}
+
+void Supervisor::restart_motion_monitors() {
+  for (LinkMonitors& m : monitors_) {
+    m.overspeed.active = false;
+    m.following.active = false;
+    m.runaway.active = false;
+    m.stall.active = false;
+  }
+}
+
+void Supervisor::latch(FaultCode code, uint8_t link, float value, uint32_t now_us) {
+  if (latched() || code == FaultCode::kNone) return;
+  fault_.code = code;
+  fault_.link = link;
+  fault_.value = value;
+  fault_.time_us = now_us;
+}
+
+void Supervisor::trip(FaultCode code, uint8_t link, float value, uint32_t now_us) {
+  latch(code, link, value, now_us);
+}
+
+FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const SupervisorInput& in) {
+  LinkMonitors& m = monitors_[i];
+  const uint32_t now = in.now_us;
+  FaultRecord r;
+  r.link = i;
+  r.time_us = now;
+
+  // Encoders: always, motors on or off. A position we cannot trust makes
+  // every other check meaningless.
+  if (s.quadrature_error) {
+    r.code = FaultCode::kEncoderQuadrature;
+    return r;
+  }
+  if (m.have_count) {
+    const float step = abs_f(static_cast<float>(s.count - m.last_count));
+    if (step > jump_threshold_counts_[i]) {
+      m.last_count = s.count;
+      r.code = FaultCode::kEncoderJump;
+      r.value = step;
+      return r;
+    }
+  }
+  m.have_count = true;
+  m.last_count = s.count;
+
+  if (!in.motors_enabled) return r;
+
+  if (!is_finite(s.measured_deg) || !is_finite(s.measured_velocity_deg_s) ||
+      !is_finite(s.reference_deg) || !is_finite(s.reference_velocity_deg_s) ||
+      !is_finite(s.duty)) {
+    r.code = FaultCode::kInternal;
+    return r;
+  }
+
+  // Position limits: no debounce, so the trip is within this PD period.
+  const float hard_excess = hard_[i].excess_deg(s.measured_deg);
+  if (hard_excess > config_.hard_envelope_margin_deg) {
+    r.code = FaultCode::kHardEnvelope;
+    r.value = s.measured_deg;
+    return r;
+  }
+  const float soft_excess = soft_[i].excess_deg(s.measured_deg);
+  if (soft_excess > config_.soft_limit_margin_deg) {
+    r.code = FaultCode::kSoftLimit;
+    r.value = s.measured_deg;
+    return r;
+  }
+
+  const float v_max = soft_[i].max_speed_deg_s;
+  const float speed = abs_f(s.measured_velocity_deg_s);
+
+  // Runaway: the worm gear cannot be back-driven, so motion against a
+  // clear drive means the motor or encoder is reversed.
+  const bool against = s.duty * s.measured_velocity_deg_s < 0.0f &&
+                       abs_f(s.duty) >= config_.runaway_duty &&
+                       speed >= config_.runaway_speed_deg_s;
+  if (m.runaway.update(against, now) >= config_.runaway_time_ms) {
+    r.code = FaultCode::kRunaway;
+    r.value = s.measured_velocity_deg_s;
+    return r;
+  }
+
+  const bool too_fast = speed > config_.overspeed_factor * v_max;
+  if (m.overspeed.update(too_fast, now) >= config_.overspeed_time_ms) {
+    r.code = FaultCode::kOverspeed;
+    r.value = s.measured_velocity_deg_s;
+    return r;
+  }
+
+  // Stall: the window restarts whenever the link moved more than
+  // stall_counts since it began, so slow but real motion never trips.
+  const bool pushing = abs_f(s.duty) >= config_.stall_duty;
+  if (pushing && m.stall.active) {
+    const int32_t moved = s.count - m.stall_anchor_count;
+    if (moved > config_.stall_counts || -moved > config_.stall_counts) {
+      m.stall.active = false;  // restart the window here
+    }
+  }
+  if (pushing && !m.stall.active) m.stall_anchor_count = s.count;
+  if (m.stall.update(pushing, now) >= config_.stall_time_ms) {
+    r.code = FaultCode::kStall;
+    r.value = s.duty;
+    return r;
+  }
+
+  // Following error, scaled with commanded speed (LinuxCNC) with a floor.
+  const float error = abs_f(s.reference_deg - s.measured_deg);
+  const float allowed =
+      max_f(config_.following_min_deg,
+            v_max > 0.0f ? config_.following_deg_at_vmax * abs_f(s.reference_velocity_deg_s) / v_max
+                         : config_.following_min_deg);
+  if (m.following.update(error > allowed, now) >= config_.following_time_ms) {
+    r.code = FaultCode::kFollowingError;
+    r.value = s.reference_deg - s.measured_deg;
+    return r;
+  }
+  return r;
+}
+
+const FaultRecord& Supervisor::check(const SupervisorInput& input) {
+  if (!input.motors_enabled) restart_motion_monitors();
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    const FaultRecord r = check_link(i, input.link[i], input);
+    if (r.code != FaultCode::kNone) latch(r.code, r.link, r.value, r.time_us);
+  }
+  if (input.motors_enabled && host_silence_ms(input.now_us) >= config_.host_fault_ms) {
+    latch(FaultCode::kHostSilence, kNoLink, static_cast<float>(host_silence_ms(input.now_us)),
+          input.now_us);
+  }
+  return fault_;
+}
+
+bool Supervisor::cause_persists(const SupervisorInput& input) const {
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    const LinkSample& s = input.link[i];
+    switch (fault_.code) {
+      case FaultCode::kHardEnvelope:
+        if (hard_[i].excess_deg(s.measured_deg) > config_.hard_envelope_margin_deg) return true;
+        break;
+      case FaultCode::kSoftLimit:
+        if (soft_[i].excess_deg(s.measured_deg) > config_.soft_limit_margin_deg) return true;
+        break;
+      case FaultCode::kEncoderQuadrature:
+        if (s.quadrature_error) return true;
+        break;
+      default:
+        break;
+    }
+  }
+  return false;
+}
+
+bool Supervisor::clear(const SupervisorInput& input) {
+  if (cause_persists(input)) return false;
+  fault_ = FaultRecord{};
+  for (LinkMonitors& m : monitors_) m.have_count = false;
+  restart_motion_monitors();
+  return true;
+}
+
+}  // namespace rehap::safety

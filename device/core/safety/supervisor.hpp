@@ -1,0 +1,157 @@
+// The safety supervisor: the control loop's last line of defence.
+//
+// Once per PD period the device hands it a fresh sample of both links
+// (measured angle and speed, reference angle and speed, the duty about to be
+// applied, the raw encoder count). check() runs every fault monitor of
+// faults.json on it; the first one that trips is latched and returned, and
+// the device then calls MotorOutput::disable() in the same PD period, before
+// any duty reaches the H-bridge. Nothing inside the supervisor clears a
+// fault: only clear(), which the host's clear-fault command reaches, and it
+// refuses while the cause persists (e.g. the leg still beyond its limit).
+//
+// Debounced monitors (overspeed, following error, stall, runaway) trip when
+// their condition has held on every sample for at least its time; one
+// sample without the condition restarts the count. This is Beckhoff's
+// "window plus time": noise does not trip, a real fault trips at its time.
+//
+// The motion monitors run only while the motors are enabled: with the
+// motors off a worm gear holds the leg and there is nothing to supervise
+// but the encoders, whose checks run always. Their debounce timers restart
+// whenever the motors are off, so a fault can never trip on stale history.
+//
+// Thresholds are configuration (SafetyConfig) with the defaults that
+// device/FAULTS.md states and explains.
+#pragma once
+
+#include <cstdint>
+
+#include "hal/hardware.hpp"
+#include "safety/faults.hpp"
+#include "safety/limits.hpp"
+
+namespace rehap::safety {
+
+struct SafetyConfig {
+  // Position limits: measured angle beyond limit + margin trips at once.
+  float hard_envelope_margin_deg = 1.0f;
+  float soft_limit_margin_deg = 2.0f;
+  // Overspeed: |v| > factor x the link's speed limit for the time.
+  float overspeed_factor = 1.2f;
+  uint32_t overspeed_time_ms = 20;
+  // Following error: |ref - measured| > max(min, at_vmax x |v_cmd| / v_max).
+  float following_min_deg = 4.0f;
+  float following_deg_at_vmax = 8.0f;
+  uint32_t following_time_ms = 100;
+  // Stall: |duty| >= stall_duty with no more than stall_counts of motion.
+  float stall_duty = 0.30f;
+  uint32_t stall_time_ms = 200;
+  int32_t stall_counts = 2;
+  // Runaway: duty and velocity of opposite signs, both clearly non-zero.
+  float runaway_duty = 0.25f;
+  float runaway_speed_deg_s = 3.0f;
+  uint32_t runaway_time_ms = 100;
+  // Encoder jump: a count step no link can make in one PD period.
+  int32_t encoder_jump_counts = 3;
+  float encoder_jump_speed_deg_s = 120.0f;
+  // Host silence while the motors are enabled: hold, then fault.
+  uint32_t host_hold_ms = 300;
+  uint32_t host_fault_ms = 1000;
+
+  // Every threshold positive and finite, hold before fault, margins >= 0.
+  bool valid() const;
+};
+
+// One link as the PD task saw it this period.
+struct LinkSample {
+  float measured_deg = 0.0f;
+  float measured_velocity_deg_s = 0.0f;
+  float reference_deg = 0.0f;
+  float reference_velocity_deg_s = 0.0f;
+  float duty = 0.0f;  // about to be applied, in [-1, 1]
+  int32_t count = 0;  // raw encoder count
+  bool quadrature_error = false;
+};
+
+struct SupervisorInput {
+  uint32_t now_us = 0;
+  bool motors_enabled = false;
+  LinkSample link[hal::kLinkCount];
+};
+
+class Supervisor {
+ public:
+  Supervisor();
+
+  // Thresholds, the run's soft limits (angles and speed limit per link), the
+  // encoder scale and the PD period. Keeps a latched fault: reconfiguring
+  // never clears one. Restarts every debounce.
+  void configure(const SafetyConfig& config, const LinkLimits soft[hal::kLinkCount],
+                 const float counts_per_deg[hal::kLinkCount], float pd_period_s);
+
+  // Runs every monitor on one PD period's sample. Returns the latched fault
+  // (code kNone while none): the fault that tripped now, or the one already
+  // latched. A caller that sees code != kNone must cut the motors.
+  const FaultRecord& check(const SupervisorInput& input);
+
+  // Latches a fault found outside check(): e-stop, scheduler overrun. The
+  // first latched fault wins; later ones are ignored (the first is the cause).
+  void trip(FaultCode code, uint8_t link, float value, uint32_t now_us);
+
+  bool latched() const { return fault_.code != FaultCode::kNone; }
+  const FaultRecord& fault() const { return fault_; }
+
+  // True while the latched fault's cause is still present in `input`: a
+  // measured angle beyond its limit + margin (hard envelope, soft limit) or
+  // the decoder still flagging quadrature errors. Other causes end with the
+  // motors off.
+  bool cause_persists(const SupervisorInput& input) const;
+
+  // Clears the latch unless the cause persists; returns whether it did.
+  bool clear(const SupervisorInput& input);
+
+  // Any valid frame from the host proves it is alive.
+  void host_contact(uint32_t now_us) { last_host_us_ = now_us; }
+  uint32_t host_silence_ms(uint32_t now_us) const { return (now_us - last_host_us_) / 1000u; }
+  // True once the host has been silent for host_hold_ms: the device holds.
+  bool host_hold_due(uint32_t now_us) const {
+    return host_silence_ms(now_us) >= config_.host_hold_ms;
+  }
+
+  const SafetyConfig& config() const { return config_; }
+  const LinkLimits& soft_limits(hal::Link link) const {
+    return soft_[static_cast<uint8_t>(link)];
+  }
+
+ private:
+  // Condition held continuously since `since_us`.
+  struct Debounce {
+    bool active = false;
+    uint32_t since_us = 0;
+    // Feeds one sample; returns how long (ms) the condition has held.
+    uint32_t update(bool condition, uint32_t now_us);
+  };
+  struct LinkMonitors {
+    Debounce overspeed;
+    Debounce following;
+    Debounce runaway;
+    Debounce stall;
+    int32_t stall_anchor_count = 0;
+    bool have_count = false;
+    int32_t last_count = 0;
+  };
+
+  FaultRecord check_link(uint8_t index, const LinkSample& s, const SupervisorInput& input);
+  void restart_motion_monitors();
+  void latch(FaultCode code, uint8_t link, float value, uint32_t now_us);
+
+  SafetyConfig config_;
+  LinkLimits soft_[hal::kLinkCount];
+  LinkLimits hard_[hal::kLinkCount];
+  float counts_per_deg_[hal::kLinkCount];
+  float jump_threshold_counts_[hal::kLinkCount];
+  LinkMonitors monitors_[hal::kLinkCount];
+  FaultRecord fault_;
+  uint32_t last_host_us_ = 0;
+};
+
+}  // namespace rehap::safety
