@@ -32,8 +32,11 @@ device:
 firmware-check:
 	@bash device/tools/firmware-check.sh
 
-bench: install
-	@$(PY) bench/routine_check.py
+# Benchmarks print their figures; they are not tests and gate nothing.
+bench: install device
+	@echo "== routine check (10,000 lines) =="; $(PY) bench/routine_check.py
+	@echo "== plant model =="; $(DEVICE_BUILD)/bench_plant device/sim/plant_default.json
+	@echo "== firmware cost on the Cortex-M3 (qemu) =="; bash bench/firmware_cycles/run.sh
 
 clean:
 	rm -rf build $(VENV)

@@ -57,6 +57,11 @@ if(REHAP_PLANT_SOURCES)
   target_compile_options(rehap_plant PRIVATE ${REHAP_WARNINGS})
 endif()
 
+if(TARGET rehap_plant)
+  add_executable(bench_plant ${REHAP_REPO_ROOT}/bench/plant/bench_plant.cpp)
+  target_link_libraries(bench_plant PRIVATE rehap_plant)
+endif()
+
 include(CTest)
 if(BUILD_TESTING)
   find_package(GTest REQUIRED)
