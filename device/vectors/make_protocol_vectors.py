@@ -441,7 +441,7 @@ def payload_vectors():
          with_byte(ident, version_at + len(FIRMWARE) + 2, ord("z")), "malformed"),
         # Reports may carry whatever the device measured: non-finite floats
         # decode (the host decides what a NaN position means).
-        ("state_report_nan_position", report[:34] + nan + report[38:], "ok"),
+        ("state_report_nan_position", report[:25] + nan + report[29:], "ok"),  # femur_position_deg at 25
     ]
     out = []
     for case, payload, expect in cases:
