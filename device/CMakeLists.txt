@@ -98,3 +98,23 @@ if(BUILD_TESTING)
     add_test(NAME ${fuzz_name} COMMAND ${fuzz_name})
   endforeach()
 endif()
+
+# ---- rehap-sim (device/sim/*.cpp, not plant/): the firmware core driven by the
+# plant, over a pty / TCP link in real time or in lockstep batch mode. The
+# library is everything but main.cpp, so the tests can run scenarios in
+# process (device/tests/test_sim*.cpp). See device/sim/README.md.
+file(GLOB REHAP_SIM_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/sim/*.cpp)
+list(REMOVE_ITEM REHAP_SIM_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/sim/main.cpp)
+if(REHAP_SIM_SOURCES AND TARGET rehap_plant AND TARGET rehap_host)
+  add_library(rehap_sim STATIC ${REHAP_SIM_SOURCES})
+  target_include_directories(rehap_sim PUBLIC sim)
+  target_link_libraries(rehap_sim PUBLIC rehap_core rehap_plant rehap_host nlohmann_json::nlohmann_json util)
+  target_compile_options(rehap_sim PRIVATE ${REHAP_WARNINGS})
+  add_executable(rehap-sim sim/main.cpp)
+  target_link_libraries(rehap-sim PRIVATE rehap_sim)
+  target_compile_options(rehap-sim PRIVATE ${REHAP_WARNINGS})
+  if(TARGET device_tests)
+    target_link_libraries(device_tests PRIVATE rehap_sim)
+  endif()
+endif()
+# ---- end rehap-sim

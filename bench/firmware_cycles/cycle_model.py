@@ -9,7 +9,10 @@ once with the SAM3X8E's flash at 84 MHz (FWS = 4: 5 cycles per 128-bit
 line, see README for the buffer model). Prints the cycles-per-instruction
 of both, which run.sh uses instead of an assumed CPI.
 
-Usage: cycle_model.py ELF TRACE_LOG
+Usage: cycle_model.py ELF TRACE_LOG [--profile OUT]
+
+--profile OUT also writes the traced instructions and modelled cycles per
+function (self time, not including callees) to OUT.
 """
 
 import re
@@ -38,11 +41,18 @@ def disassemble(elf):
         size = 2 * len(m.group(2).split())
         insns[addr] = (size, m.group(3).lower(), m.group(4).lower())
     symbols = {}
+    owner = {}  # instruction address -> function name
+    current = None
     for line in out.splitlines():
         m = re.match(r"^([0-9a-f]+) <([^>]+)>:", line)
         if m:
             symbols[m.group(2)] = int(m.group(1), 16)
-    return insns, symbols
+            current = m.group(2)
+            continue
+        m = re.match(r"^\s*([0-9a-f]+):", line)
+        if m and current is not None:
+            owner[int(m.group(1), 16)] = current
+    return insns, symbols, owner
 
 
 def reg_count(operands):
@@ -88,7 +98,21 @@ def base_cycles(mnemonic, operands, taken, prev_was_ls):
 
 def main():
     elf, log = sys.argv[1], sys.argv[2]
-    insns, symbols = disassemble(elf)
+    profile_out = sys.argv[4] if len(sys.argv) > 4 and sys.argv[3] == "--profile" else None
+    insns, symbols, owner = disassemble(elf)
+    per_fn_insns = Counter()
+    per_fn_cycles = Counter()
+    # The same with libgcc's routines (__aeabi_*, __addsf3, ...) charged to
+    # the function that called them: where the soft-float work comes from.
+    by_caller = Counter()
+    last_user = ["?"]
+
+    def charge(pc, cycles):
+        fn = owner.get(pc, "?")
+        per_fn_cycles[fn] += cycles
+        if not fn.startswith("__"):
+            last_user[0] = fn
+        by_caller[last_user[0]] += cycles
     begin, end = symbols["trace_begin"], symbols["trace_end"]
     pc_re = re.compile(r"\[[0-9a-f]+/([0-9a-f]+)/")
     inside = False
@@ -108,6 +132,9 @@ def main():
         taken = next_pc is not None and next_pc != pc + size
         cycles, prev_ls = base_cycles(mnem, ops, taken, prev_ls)
         base += cycles
+        if profile_out:
+            per_fn_insns[owner.get(pc, "?")] += 1
+            charge(pc, cycles)
         count += 1
         mix[mnem.split(".")[0]] += 1
         # Literal loads from flash go through the one-line data buffer.
@@ -117,6 +144,8 @@ def main():
             if addr < FLASH_END and addr // LINE != data_line:
                 flash_extra += WAIT_STATES
                 data_line = addr // LINE
+                if profile_out:
+                    charge(pc, WAIT_STATES)
         return taken
 
     def fetch(pc):
@@ -135,6 +164,8 @@ def main():
         else:
             flash_extra += WAIT_STATES
             buffers.append(line)
+            if profile_out:
+                charge(pc, WAIT_STATES)
         del buffers[:-2]
 
     with open(log, "r", errors="replace") as f:
@@ -162,6 +193,17 @@ def main():
           f"cpi_zero_wait={cpi0:.3f} cpi_flash_4ws={cpi4:.3f}")
     top = ", ".join(f"{k} {100 * v / count:.0f}%" for k, v in mix.most_common(8))
     print(f"cycle_model mix: {top}")
+    if profile_out:
+        total_cycles = base + flash_extra
+        with open(profile_out, "w") as f:
+            f.write(f"# {count} instructions, {total_cycles} cycles (flash 4 ws) between the markers\n")
+            f.write("# insn%  cycle%   instructions     cycles  function (self)\n")
+            for fn, n in per_fn_cycles.most_common():
+                f.write(f"{100 * per_fn_insns[fn] / count:6.2f} {100 * n / total_cycles:6.2f} "
+                        f"{per_fn_insns[fn]:14d} {n:10d}  {fn}\n")
+            f.write("\n# cycle%     cycles  function, with the libgcc routines it called\n")
+            for fn, n in by_caller.most_common():
+                f.write(f"{100 * n / total_cycles:6.2f} {n:10d}  {fn}\n")
 
 
 if __name__ == "__main__":

@@ -11,8 +11,11 @@
 // scheduler overhead are counted, never idle polling. Every poll() is
 // measured and classified by the set of tasks it ran. A tiny plant model
 // (outside the measured window) moves the encoders so the controllers see
-// real errors. Output goes through semihosting; run.sh turns the counts
-// into cycles and CPU share.
+// real errors. The whole Device runs the same way in its three jobs
+// (device/ports/bench/device_scenario.hpp: LOCKED; RUNNING "rehap" and
+// "paper" with a simulated host and a stub plant), each with its default
+// error task and with the paper's 150 us one. Output goes through
+// semihosting; run.sh turns the counts into cycles and CPU share.
 #include <cstddef>
 #include <cstdint>
 #include <new>
@@ -24,6 +27,7 @@
 
 #if __has_include("device/device.hpp") && !defined(REHAP_BENCH_NO_DEVICE)
 #include "device/device.hpp"
+#include "device_scenario.hpp"
 #define REHAP_BENCH_HAS_DEVICE 1
 #endif
 
@@ -107,6 +111,11 @@ struct Bucket {
 };
 
 constexpr uint32_t kHyperperiodUs = 300000u;  // lcm(150, 2500, 10000, 25000, 100000)
+// The Device's default table (error 150 us, pd 2.5 ms, trajectory 25 ms,
+// comm 2 ms) repeats every lcm = 150 ms; heartbeats and reports add 100 ms
+// and 10 ms. 12 s is 80 of its hyperperiods (40 of 300 ms, where the host
+// heartbeats too) and crosses a segment boundary (every 10 s) of the job.
+constexpr uint32_t kDeviceSimulatedUs = 12000000u;
 
 // Markers for the cycle model (cycle_model.py): every instruction executed
 // between a call to trace_begin() and the next call to trace_end() is a
@@ -167,6 +176,9 @@ void bench_control(rehap::control::ControllerKind kind, uint32_t comm_period_us,
     buckets[mask].insns += n;
     if (n > buckets[mask].max_insns) buckets[mask].max_insns = n;
     total_insns += n;
+    uint8_t sink[64];
+    while (g_link.take_outbox(sink, sizeof sink) > 0) {
+    }
     // Plant: each link follows its duty at up to 40 deg/s (outside the window).
     if (mask & 2u) {
       for (int i = 0; i < 2; ++i) {
@@ -195,32 +207,56 @@ void bench_control(rehap::control::ControllerKind kind, uint32_t comm_period_us,
 }
 
 #ifdef REHAP_BENCH_HAS_DEVICE
-// The whole device (state machine, supervisor, protocol, reports), as it
-// boots: LOCKED with the motors off, reporting and heart-beating; no job.
-void bench_device(uint32_t duration_us) {
-  alignas(rehap::device::Device) static uint8_t storage[sizeof(rehap::device::Device)];
-  g_clock.now = 0;
-  auto* device = new (storage) rehap::device::Device(g_clock, g_encoders, g_motors, g_link, g_watchdog, 7u);
-  device->start();
-  const rehap::sched::TaskTable& table = device->tasks();
+// The whole device (state machine, supervisor, protocol, reports) on the
+// bench HAL, in one of three jobs (device_scenario.hpp): LOCKED as booted,
+// or RUNNING a job with "rehap" or "paper", host frames coming in and state
+// reports going out. Every poll() is measured and grouped by the set of
+// tasks it ran; the host and the plant run between polls, unmeasured.
+void bench_device(rehap::bench::DeviceScenario::Job job, const char* name, uint32_t duration_us,
+                  uint32_t error_period_us = 0) {
+  using rehap::bench::DeviceScenario;
+  alignas(rehap::device::Device) static uint8_t device_storage[sizeof(rehap::device::Device)];
+  alignas(DeviceScenario) static uint8_t storage[sizeof(DeviceScenario)];
+  auto* scenario = new (storage) DeviceScenario(g_clock, g_encoders, g_motors, g_link, g_watchdog, device_storage);
+  const bool ready = scenario->setup(job, error_period_us);
+  rehap::device::Device& device = scenario->device();
+  const rehap::sched::TaskTable& table = device.tasks();
+  const size_t tasks = table.size() < 5 ? table.size() : 5;
+
+  Bucket buckets[32] = {};
+  uint32_t runs_before[5] = {};
   uint64_t total = 0;
-  uint32_t worst = 0, polls = 0;
-  const uint32_t end_us = duration_us;
-  while (g_clock.now < end_us) {
+  uint32_t polls = 0, worst = 0;
+  bool healthy = ready;
+  const uint32_t reports_before = scenario->host().reports;
+  const uint32_t acks_before = scenario->host().acks;
+  const uint32_t start_us = g_clock.now;
+  while (g_clock.now - start_us < duration_us) {
+    for (uint8_t t = 0; t < tasks; ++t) runs_before[t] = table.stats(t).runs;
     trace_begin();
     const uint32_t t0 = ticks();
-    device->poll();
+    device.poll();
     const uint32_t t1 = ticks();
     trace_end();
     const uint32_t n = insns_between(t0, t1);
+    uint32_t mask = 0;
+    for (uint8_t t = 0; t < tasks; ++t) {
+      if (table.stats(t).runs != runs_before[t]) mask |= 1u << t;
+    }
+    buckets[mask].polls += 1;
+    buckets[mask].insns += n;
+    if (n > buckets[mask].max_insns) buckets[mask].max_insns = n;
     total += n;
     if (n > worst) worst = n;
     ++polls;
-    const uint32_t wait = table.us_until_next_release();
-    g_clock.now = g_clock.now + (wait > 0u ? wait : 1u);
+    scenario->step();
+    healthy = healthy && scenario->healthy();
   }
-  put("scenario device_locked simulated_us=");
-  put_u(end_us);
+  const rehap::bench::BenchHost& host = scenario->host();
+  put("scenario device job=");
+  put(name);
+  put(" simulated_us=");
+  put_u(duration_us);
   put(" total_insns=");
   put_u(total);
   put(" polls=");
@@ -229,7 +265,81 @@ void bench_device(uint32_t duration_us) {
   put_u(worst);
   put(" misses=");
   put_u(table.total_misses());
+  put(" healthy=");
+  put_u(healthy ? 1u : 0u);
+  put(" reports=");
+  put_u(host.reports - reports_before);
+  put(" acks=");
+  put_u(host.acks - acks_before);
+  put(" segments_completed=");
+  put_u(host.completed);
+  put(" state=");
+  put_u(static_cast<uint32_t>(device.state()));
+  put(" fault=");
+  put_u(static_cast<uint32_t>(device.fault().code));
+  put(" host_faults=");
+  put_u(host.faults);
+  put(" rejected=");
+  put_u(host.rejected);
+  put(" resistance_events=");
+  put_u(host.resistances);
+  put(" naks=");
+  put_u(host.naks);
+  put(" device_bad_frames=");
+  put_u(host.last_report.counters.bad_frames);
+  put(" device_naks_sent=");
+  put_u(host.last_report.counters.naks_sent);
+  put(" error_period_us=");
+  put_u(device.options().error_period_us);
+  put(" comm_period_us=");
+  put_u(device.options().comm_period_us);
   put("\n");
+  const char* names[5] = {"error", "pd", "trajectory", "comm", "?"};
+  for (size_t t = 0; t < tasks; ++t) names[t] = table.config(static_cast<uint8_t>(t)).name;
+  report_buckets(buckets, 32, names);
+  scenario->~DeviceScenario();
+}
+
+// The executor evaluates both links' reference in one go
+// (device::sample_link_pair); it must give exactly Move::sample's floats.
+void check_sample_pair() {
+  const float starts[3][2] = {{20.0f, 30.0f}, {40.0f, 55.0f}, {10.0f, 10.0f}};
+  const float ends[3][2] = {{40.0f, 55.0f}, {20.0f, 30.0f}, {10.0f, 85.0f}};
+  const float durations[3] = {10.0f, 0.4f, 7.3f};
+  uint32_t checked = 0, mismatches = 0;
+  for (int m = 0; m < 3; ++m) {
+    for (int k = -10; k <= 2010; ++k) {
+      const float t = static_cast<float>(k) * durations[m] * 0.0005f;
+      float p[2], v[2];
+      rehap::device::sample_link_pair(starts[m], ends[m], durations[m], 1.0f / durations[m], t, p, v);
+      for (int i = 0; i < 2; ++i) {
+        const rehap::control::MoveSample r = rehap::control::Move{starts[m][i], ends[m][i], durations[m]}.sample(t);
+        ++checked;
+        if (rehap::control::bits_of(r.position_deg) != rehap::control::bits_of(p[i]) ||
+            rehap::control::bits_of(r.velocity_deg_s) != rehap::control::bits_of(v[i])) {
+          ++mismatches;
+        }
+      }
+    }
+  }
+  put("selfcheck sample_link_pair checked=");
+  put_u(checked);
+  put(" mismatches=");
+  put_u(mismatches);
+  put("\n");
+}
+
+void bench_devices(uint32_t duration_us) {
+  check_sample_pair();
+  using Job = rehap::bench::DeviceScenario::Job;
+  // The Device's defaults, then the same with the paper's 150 us error task.
+  bench_device(Job::kLocked, "locked", duration_us);
+  bench_device(Job::kRunningRehap, "running_rehap", duration_us);
+  bench_device(Job::kRunningPaper, "running_paper", duration_us);
+  constexpr uint32_t kPaper = rehap::device::DeviceOptions::kPaperErrorPeriodUs;
+  bench_device(Job::kLocked, "locked_err150", duration_us, kPaper);
+  bench_device(Job::kRunningRehap, "running_rehap_err150", duration_us, kPaper);
+  bench_device(Job::kRunningPaper, "running_paper_err150", duration_us, kPaper);
 }
 #endif
 
@@ -341,9 +451,14 @@ int main() {
   bench_control(rehap::control::ControllerKind::kPaper, 10000u, 100000u);
   put("done\n");
   exit_qemu(true);
-#elif defined(REHAP_CYCLES_TRACE) && REHAP_CYCLES_TRACE == 2
+#elif defined(REHAP_CYCLES_TRACE) && REHAP_CYCLES_TRACE >= 2
+  // 2, 3, 4: the whole Device, 300 ms of each job (LOCKED, RUNNING
+  // "rehap", RUNNING "paper"), one trace each.
 #ifdef REHAP_BENCH_HAS_DEVICE
-  bench_device(300000u);
+  using Job = rehap::bench::DeviceScenario::Job;
+  constexpr Job kJobs[3] = {Job::kLocked, Job::kRunningRehap, Job::kRunningPaper};
+  constexpr const char* kNames[3] = {"locked", "running_rehap", "running_paper"};
+  bench_device(kJobs[REHAP_CYCLES_TRACE - 2], kNames[REHAP_CYCLES_TRACE - 2], 300000u);
 #endif
   put("done\n");
   exit_qemu(true);
@@ -359,7 +474,7 @@ int main() {
   bench_control(rehap::control::ControllerKind::kRehap, 10000u, hyper, 2500u);
   bench_control(rehap::control::ControllerKind::kPaper, 10000u, hyper, 2500u);
 #ifdef REHAP_BENCH_HAS_DEVICE
-  bench_device(3000000u);
+  bench_devices(kDeviceSimulatedUs);
 #endif
   put("done\n");
   exit_qemu(true);

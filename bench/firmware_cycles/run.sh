@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Measures the CPU cost of the firmware's control tasks on a Cortex-M3.
+# Measures the CPU cost of the firmware's control tasks and of the whole
+# Device (LOCKED, RUNNING "rehap", RUNNING "paper") on a Cortex-M3.
 # See README.md for the method and its limits. Usage:
 #   bash bench/firmware_cycles/run.sh            # build, run, print figures
 #   CPI=2.0 bash bench/firmware_cycles/run.sh    # impose a CPI instead of the model's
@@ -52,7 +53,9 @@ grep -q '^done' "$out/qemu.log" || { cat "$out/qemu.log" >&2; echo "firmware_cyc
 
 # Cycles per instruction: replay the polls one instruction at a time and
 # price them with the Cortex-M3 timings (cycle_model.py): trace 1 is 100 ms
-# of the control path per controller, trace 2 300 ms of the whole Device.
+# of the control path per controller, traces 2-4 300 ms of the whole Device
+# in each job (LOCKED, RUNNING rehap, RUNNING paper). REHAP_BENCH_PROFILE=1
+# (with REHAP_BENCH_DIR) also writes a per-function profile of each trace.
 # Each trace is a few hundred MB; it is deleted as soon as it is priced.
 model() {  # $1 = trace mode, $2 = output name
   "$CXX" "${CXXFLAGS[@]}" -DREHAP_CYCLES_TRACE="$1" -c "$here/cycles_main.cpp" -o "$out/obj/trace$1.o"
@@ -62,21 +65,35 @@ model() {  # $1 = trace mode, $2 = output name
   timeout 600 qemu-system-arm -M mps2-an385 -cpu cortex-m3 -nographic -monitor none -serial none \
     -singlestep -d exec,nochain -D "$out/trace.log" -semihosting-config enable=on,target=native \
     -kernel "$out/trace$1.elf" >"$out/trace.out" 2>&1 || { cat "$out/trace.out" >&2; exit 1; }
-  python3 "$here/cycle_model.py" "$out/trace$1.elf" "$out/trace.log" | sed "s/^cycle_model/cycle_model_$2/" >>"$out/model.txt"
+  python3 "$here/cycle_model.py" "$out/trace$1.elf" "$out/trace.log" ${REHAP_BENCH_PROFILE:+--profile "$out/profile_$2.txt"} \
+    | sed "s/^cycle_model/cycle_model_$2/" >>"$out/model.txt"
   rm -f "$out/trace.log"
 }
 : >"$out/model.txt"
 model 1 control
-grep -q '^scenario device_locked' "$out/qemu.log" && model 2 device
+if grep -q '^scenario device ' "$out/qemu.log"; then
+  model 2 locked
+  model 3 running_rehap
+  model 4 running_paper
+fi
 model_cpi=$(sed -n 's/^cycle_model_control .*cpi_flash_4ws=\([0-9.]*\).*/\1/p' "$out/model.txt")
 model_cpi0=$(sed -n 's/^cycle_model_control .*cpi_zero_wait=\([0-9.]*\).*/\1/p' "$out/model.txt")
-device_cpi=$(sed -n 's/^cycle_model_device .*cpi_flash_4ws=\([0-9.]*\).*/\1/p' "$out/model.txt")
-device_cpi0=$(sed -n 's/^cycle_model_device .*cpi_zero_wait=\([0-9.]*\).*/\1/p' "$out/model.txt")
+
+# The whole Device's scenarios must have run as intended (still in the job's
+# state, no fault, no rejection, no deadline miss): a figure from a run that
+# went wrong measures the wrong code.
+if grep -q '^selfcheck .* mismatches=[1-9]' "$out/qemu.log"; then
+  grep '^selfcheck' "$out/qemu.log" >&2
+  echo "firmware_cycles: the executor's pair evaluation differs from Move::sample" >&2; exit 1
+fi
+if grep '^scenario device ' "$out/qemu.log" | grep -q 'healthy=0'; then
+  grep '^scenario device ' "$out/qemu.log" >&2
+  echo "firmware_cycles: a Device scenario did not run as intended" >&2; exit 1
+fi
 
 # A CPI given in the environment replaces the model's for every scenario.
 user_cpi=${CPI:-}
 user_cpi0=${CPI_LOW:-}
-CPI=${user_cpi:-$model_cpi} CPI_LOW=${user_cpi0:-$model_cpi0} \
-  DEVICE_CPI=${user_cpi:-${device_cpi:-$model_cpi}} DEVICE_CPI_LOW=${user_cpi0:-${device_cpi0:-$model_cpi0}} \
+CPI=${user_cpi:-$model_cpi} CPI_LOW=${user_cpi0:-$model_cpi0} USER_CPI=$user_cpi USER_CPI_LOW=$user_cpi0 \
   MHZ=${MHZ:-84} \
   awk -f "$here/report.awk" "$out/model.txt" "$out/qemu.log"

@@ -312,6 +312,8 @@ size_t phase_receiver(Rng& rng, size_t iterations) {
   for (size_t i = 0; i < iterations; ++i) {
     ReliableReceiver rx;
     bool nak_outstanding = false;
+    bool have_session = false;
+    uint32_t session_nonce = 0;
     for (int k = 0; k < 200; ++k, ++steps) {
       const uint8_t before = rx.next_expected_seq();
       if (rng.chance(10)) {
@@ -325,10 +327,19 @@ size_t phase_receiver(Rng& rng, size_t iterations) {
       // Mostly near the expected seq, sometimes anywhere.
       const uint8_t seq = rng.chance(4) ? rng.byte() : static_cast<uint8_t>(before + rng.below(5) - 2);
       const uint8_t type = rng.chance(10) ? 0x01 : static_cast<uint8_t>(rng.chance(2) ? 0x10 + rng.below(8) : rng.byte());
-      const uint8_t payload[1] = {type};
-      const ReceiveDecision d = rx.on_frame(FrameView{seq, payload, 1});
+      // Identify carries a session nonce: mostly a new one, sometimes the
+      // session's own again (a resend, a stale copy: must never rewind).
+      const bool repeat = type == 0x01 && have_session && rng.chance(2);
+      const uint32_t nonce = repeat ? session_nonce : static_cast<uint32_t>(rng.byte()) << 8 | rng.byte();
+      const bool fresh = type == 0x01 && !(have_session && nonce == session_nonce);
+      uint8_t payload[5] = {type, static_cast<uint8_t>(nonce), static_cast<uint8_t>(nonce >> 8), 0, 0};
+      const size_t length = type == 0x01 ? 5u : 1u;
+      const ReceiveDecision d = rx.on_frame(FrameView{seq, payload, length});
       const uint8_t after = rx.next_expected_seq();
-      if (type == 0x01) {
+      CHECK(d.repeat_identify == (type == 0x01 && !fresh && d.verdict == Verdict::kDuplicate));
+      if (fresh) {
+        have_session = true;
+        session_nonce = nonce;
         CHECK(d.verdict == Verdict::kDeliver && after == static_cast<uint8_t>(seq + 1));
         CHECK(d.session_restart == (seq != before));
       } else if (seq == before) {
@@ -403,11 +414,11 @@ class ToDevice : public FrameSink {
 class Recorder : public CommandSink {
  public:
   void on_command(const uint8_t* payload, size_t length, bool early) override {
-    if (early) return;
     const bool identify = payload_type(payload, length) == 0x01;
+    // A resent identify of this session comes back early (a duplicate):
+    // answer it again (its response may have been lost), record it once.
     if (identify && device != nullptr) device->send(IdentifyResponse{});
-    // Identify is delivered each time it arrives (a lost identify_response
-    // must be answered again): keep only the first at the session start.
+    if (early) return;
     if (identify && in_order.size() == 1 && in_order[0][0] == 0x01) return;
     in_order.emplace_back(payload, payload + length);
   }
@@ -429,9 +440,9 @@ size_t phase_end_to_end(Rng& rng, size_t sessions) {
     const uint8_t first_seq = rng.byte();
     host.restart(first_seq, 0);
     std::vector<Bytes> sent;
-    const uint8_t identify[] = {0x01};
-    CHECK(host.send(identify, 1, 0, wire));
-    sent.emplace_back(identify, identify + 1);
+    const uint8_t identify[] = {0x01, rng.byte(), rng.byte(), rng.byte(), rng.byte()};
+    CHECK(host.send(identify, sizeof identify, 0, wire));
+    sent.emplace_back(identify, identify + sizeof identify);
     const uint32_t total = 50 + rng.below(100);
     uint32_t queued = 0;
     FrameDecoder host_decoder;

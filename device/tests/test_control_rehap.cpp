@@ -30,12 +30,18 @@ JointSample sample(float ref, float ref_v, float meas, float meas_v = 0.0f, floa
 // A controller with the output shaping off, to test one term at a time.
 RehapPid::Config bare(Link link) {
   RehapPid::Config c = link == Link::kFemur ? RehapPid::femur_defaults() : RehapPid::tibia_defaults();
+  c.kp_per_deg = 0.05f;  // round numbers, independent of the tuned gains
   c.ki_per_deg_s = 0.0f;
   c.kd_per_deg_s = 0.0f;
   c.coulomb_duty = 0.0f;
   c.deadzone_duty = 0.0f;
   c.hold_band_deg = 0.0f;
+  c.creep_speed_deg_s = 0.0f;  // no bursts: plain tracking even at rest
+  c.breakaway_rate_duty_s = 0.0f;
+  c.race_margin_deg_s = 1e9f;
+  c.stuck_time_s = 1e9f;
   c.max_slew_duty_s = 1e9f;
+  c.max_release_duty_s = 1e9f;
   return c;
 }
 
@@ -49,24 +55,38 @@ TEST(Trig, MatchesLibmToFloatAccuracy) {
 }
 
 TEST(LegModel, FollowsThePapersAnthropometry) {
-  const LegModel leg = LegModel::from_patient(1.75f, 75.0f);
+  const LegModel leg = LegModel::patient_only(1.75f, 75.0f);
   EXPECT_NEAR(leg.femur_length_m, 0.42875f, 1e-6f);
   EXPECT_NEAR(leg.thigh_mass_kg, 7.725f, 1e-5f);
   EXPECT_NEAR(leg.shank_mass_kg, 4.35f, 1e-5f);
   EXPECT_NEAR(leg.thigh_com_m, 0.433f * 0.42875f, 1e-6f);
-  EXPECT_NEAR(leg.shank_com_m, 0.606f * 0.49875f, 1e-6f);
+  // Winter's 0.606 is of his knee-ankle segment, 0.246 H (as the plant).
+  EXPECT_NEAR(leg.shank_com_m, 0.606f * 0.246f * 1.75f, 1e-6f);
   // Segments clamp to the links' 0.3-0.5 m range.
   EXPECT_FLOAT_EQ(LegModel::from_patient(2.2f, 80.0f).femur_length_m, 0.5f);
   EXPECT_FLOAT_EQ(LegModel::from_patient(1.0f, 40.0f).femur_length_m, 0.3f);
 }
 
 TEST(LegModel, LevelLegLoadsTheHipUpAndBendsTheKnee) {
-  const LegModel leg = LegModel::from_patient(1.75f, 75.0f);
-  EXPECT_NEAR(leg.gravity_torque_nm(Link::kFemur, 0.0f, 0.0f), 45.25f, 0.05f);
-  EXPECT_NEAR(leg.gravity_torque_nm(Link::kTibia, 0.0f, 0.0f), -12.89f, 0.02f);
+  // The plant's figures (device/sim/plant/README.md): leg only 43.5 / 11.1 N m.
+  const LegModel leg = LegModel::patient_only(1.75f, 75.0f);
+  EXPECT_NEAR(leg.gravity_torque_nm(Link::kFemur, 0.0f, 0.0f), 43.50f, 0.05f);
+  EXPECT_NEAR(leg.gravity_torque_nm(Link::kTibia, 0.0f, 0.0f), -11.13f, 0.02f);
   // Thigh vertical, knee bent 90 deg: the shank is level again.
-  EXPECT_NEAR(leg.gravity_torque_nm(Link::kFemur, 90.0f, 90.0f), 12.89f, 0.05f);
+  EXPECT_NEAR(leg.gravity_torque_nm(Link::kFemur, 90.0f, 90.0f), 11.13f, 0.05f);
   EXPECT_NEAR(leg.gravity_torque_nm(Link::kFemur, 90.0f, 0.0f), 0.0f, 1e-4f);
+}
+
+// With the machine's links and the tibia motor (what the device feeds
+// forward), the plant's "+ links and tibia motor" column: 60.0 / 13.6 N m
+// for 1.75 m / 75 kg, 48.4 / 10.7 for 1.65 m / 60 kg.
+TEST(LegModel, OnTheMachineAddsTheLinksAndTheKneeMotor) {
+  const LegModel leg = LegModel::from_patient(1.75f, 75.0f);
+  EXPECT_NEAR(leg.gravity_torque_nm(Link::kFemur, 0.0f, 0.0f), 60.0f, 0.1f);
+  EXPECT_NEAR(leg.gravity_torque_nm(Link::kTibia, 0.0f, 0.0f), -13.6f, 0.05f);
+  const LegModel small = LegModel::from_patient(1.65f, 60.0f);
+  EXPECT_NEAR(small.gravity_torque_nm(Link::kFemur, 0.0f, 0.0f), 48.4f, 0.1f);
+  EXPECT_NEAR(small.gravity_torque_nm(Link::kTibia, 0.0f, 0.0f), -10.7f, 0.05f);
 }
 
 TEST(LegModel, FemurTorqueDependsOnTheKneeAngle) {
@@ -77,10 +97,11 @@ TEST(LegModel, FemurTorqueDependsOnTheKneeAngle) {
 TEST(RehapPid, VelocityFeedForwardHasTheSignOfTheMotion) {
   RehapPid pid(bare(Link::kTibia));
   pid.configure(bare(Link::kTibia));
+  const float kv = RehapPid::tibia_defaults().kv_ff_per_deg_s;
   const float up = pid.update(sample(10.0f, 30.0f, 10.0f), kDt);
-  EXPECT_NEAR(up, 30.0f / 300.0f, 1e-6f);
+  EXPECT_NEAR(up, 30.0f * kv, 1e-6f);
   pid.reset();
-  EXPECT_NEAR(pid.update(sample(10.0f, -30.0f, 10.0f), kDt), -30.0f / 300.0f, 1e-6f);
+  EXPECT_NEAR(pid.update(sample(10.0f, -30.0f, 10.0f), kDt), -30.0f * kv, 1e-6f);
 }
 
 TEST(RehapPid, GravityFeedForwardLiftsFullyLowersLightlyRestsAtZero) {
@@ -88,13 +109,15 @@ TEST(RehapPid, GravityFeedForwardLiftsFullyLowersLightlyRestsAtZero) {
   c.kv_ff_per_deg_s = 0.0f;
   c.kp_per_deg = 0.0f;
   RehapPid pid(c);
-  pid.set_leg(LegModel::from_patient(1.75f, 75.0f));
-  const float load = 45.25f / 130.0f;
+  const LegModel leg = LegModel::from_patient(1.75f, 75.0f);
+  pid.set_leg(leg);
+  const float load = leg.gravity_torque_nm(Link::kFemur, 0.0f, 0.0f) / c.stall_torque_nm;
   // Lifting the level leg: the whole load, pushing up.
   EXPECT_NEAR(pid.gravity_feedforward(sample(0.0f, 5.0f, 0.0f)), load, 1e-3f);
   // Lowering: the worm does not back-drive, so a little duty, still in the
   // direction of motion (down).
-  EXPECT_NEAR(pid.gravity_feedforward(sample(0.0f, -5.0f, 0.0f)), -0.15f * load, 1e-3f);
+  EXPECT_NEAR(pid.gravity_feedforward(sample(0.0f, -5.0f, 0.0f)), -c.gravity_lower_gain * load, 1e-3f);
+  EXPECT_LT(c.gravity_lower_gain, 0.2f);
   // At rest the worm holds the leg: no duty spent on gravity.
   EXPECT_FLOAT_EQ(pid.gravity_feedforward(sample(0.0f, 0.0f, 0.0f)), 0.0f);
   // Fades in with the speed.
@@ -104,14 +127,16 @@ TEST(RehapPid, GravityFeedForwardLiftsFullyLowersLightlyRestsAtZero) {
 TEST(RehapPid, TibiaGravityFeedForwardUsesTheHipAngle) {
   RehapPid::Config c = bare(Link::kTibia);
   RehapPid pid(c);
-  pid.set_leg(LegModel::from_patient(1.75f, 75.0f));
+  const LegModel leg = LegModel::from_patient(1.75f, 75.0f);
+  pid.set_leg(leg);
+  const float load = -leg.gravity_torque_nm(Link::kTibia, 0.0f, 0.0f) / c.stall_torque_nm;
   // Flexing the knee of a level leg moves with gravity (lowering the foot).
   const float lowering = pid.gravity_feedforward(sample(0.0f, 5.0f, 0.0f, 0.0f, 0.0f));
-  EXPECT_NEAR(lowering, 0.15f * 12.89f / 17.0f, 1e-3f);
+  EXPECT_NEAR(lowering, c.gravity_lower_gain * load, 1e-3f);
   // Extending it lifts the foot: the full load, negative (extension).
-  EXPECT_NEAR(pid.gravity_feedforward(sample(0.0f, -5.0f, 0.0f, 0.0f, 0.0f)), -12.89f / 17.0f, 1e-3f);
+  EXPECT_NEAR(pid.gravity_feedforward(sample(0.0f, -5.0f, 0.0f, 0.0f, 0.0f)), -load, 1e-3f);
   // Thigh vertical (partner 90) and knee bent 90: shank level, same load.
-  EXPECT_NEAR(pid.gravity_feedforward(sample(90.0f, -5.0f, 90.0f, 0.0f, 90.0f)), -12.89f / 17.0f, 1e-3f);
+  EXPECT_NEAR(pid.gravity_feedforward(sample(90.0f, -5.0f, 90.0f, 0.0f, 90.0f)), -load, 1e-3f);
   // Thigh vertical and knee straight: shank vertical, no load.
   EXPECT_NEAR(pid.gravity_feedforward(sample(0.0f, -5.0f, 0.0f, 0.0f, 90.0f)), 0.0f, 1e-4f);
 }

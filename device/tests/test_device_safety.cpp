@@ -193,7 +193,11 @@ TEST_F(DeviceSafety, ALegBeyondItsRangeIsRecoveredByAWiderConfiguration) {
   ASSERT_TRUE(rig_.configure_and_unlock(0.0f, 90.0f, 30.0f));
   rig_.advance_ms(100);
   drag_femur(93.0f, 20.0f, 93.0f);
-  rig_.plant.link(hal::Link::kFemur).angle_deg = 93.0f;
+  // On to 93 deg with the motors off, at a speed a leg can move (a jump
+  // would be an encoder fault and lose the position).
+  for (float& a = rig_.plant.link(hal::Link::kFemur).angle_deg; a < 93.0f; a += 0.001f) {
+    rig_.advance_us(HostRig::kStepUs);
+  }
   rig_.advance_ms(10);
   ASSERT_EQ(rig_.device.fault().code, FaultCode::kSoftLimit);
   // The therapist widens the range to include the leg: still latched.
@@ -303,9 +307,11 @@ TEST_F(DeviceSafety, AMissedDeadlineWithMotorsOnIsATaskOverrunAndSkipsTheKick) {
 }
 
 TEST_F(DeviceSafety, TheWatchdogIsKickedWhileEveryDeadlineIsMet) {
+  // Once per clean PD period (2.5 ms): 40 in 100 ms.
   const uint32_t kicks = rig_.watchdog.kicks();
   rig_.advance_ms(100);
-  EXPECT_GE(rig_.watchdog.kicks() - kicks, 1000u);
+  EXPECT_GE(rig_.watchdog.kicks() - kicks, 39u);
+  EXPECT_LE(rig_.watchdog.kicks() - kicks, 41u);
 }
 
 TEST(DeviceReset, ARebootedDeviceIsLockedAndUnconfigured) {

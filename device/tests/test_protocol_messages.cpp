@@ -13,7 +13,9 @@ namespace rehap::protocol {
 namespace {
 
 TEST(ProtocolMessages, PayloadSizesAreTheOnesInProtocolMd) {
-  EXPECT_EQ(payload_size<IdentifyRequest>(), 1u);
+  EXPECT_EQ(payload_size<IdentifyRequest>(), 5u);
+  EXPECT_EQ(payload_size<SetPosition>(), 9u);
+  EXPECT_EQ(payload_size<PositionSet>(), 25u);
   EXPECT_EQ(payload_size<HostHeartbeat>(), 5u);
   EXPECT_EQ(payload_size<SetReportRate>(), 3u);
   EXPECT_EQ(payload_size<Configure>(), 42u);
@@ -23,9 +25,9 @@ TEST(ProtocolMessages, PayloadSizesAreTheOnesInProtocolMd) {
   EXPECT_EQ(payload_size<Unlock>(), 5u);
   EXPECT_EQ(payload_size<Ack>(), 1u);
   EXPECT_EQ(payload_size<Nak>(), 2u);
-  EXPECT_EQ(payload_size<IdentifyResponse>(), 44u);
-  EXPECT_EQ(payload_size<DeviceHeartbeat>(), 10u);
-  EXPECT_EQ(payload_size<StateReport>(), 89u);
+  EXPECT_EQ(payload_size<IdentifyResponse>(), 49u);
+  EXPECT_EQ(payload_size<DeviceHeartbeat>(), 11u);
+  EXPECT_EQ(payload_size<StateReport>(), 90u);
   EXPECT_EQ(payload_size<FaultRaised>(), 19u);
   EXPECT_EQ(payload_size<ResistanceDetected>(), 18u);
   EXPECT_EQ(payload_size<SegmentCompleted>(), 13u);

@@ -15,7 +15,7 @@
 namespace rehap::protocol {
 namespace {
 
-const uint8_t kIdentify[] = {0x01};
+const uint8_t kIdentify[] = {0x01, 0x4a, 0x3b, 0x2c, 0x1d};  // session_nonce 0x1d2c3b4a
 const uint8_t kHeartbeat[] = {0x02, 0, 0, 0, 0};
 const uint8_t kEstop[] = {0x10};
 const uint8_t kResume[] = {0x12};
@@ -165,7 +165,8 @@ class RecordingSink : public CommandSink {
   void on_command(const uint8_t* payload, size_t length, bool early) override {
     commands.emplace_back(payload, payload + length);
     earlies.push_back(early);
-    if (!early && payload_type(payload, length) == 0x01 && device != nullptr) device->send(IdentifyResponse{});
+    // In order, or this session's identify resent (early): answer it.
+    if (payload_type(payload, length) == 0x01 && device != nullptr) device->send(IdentifyResponse{});
   }
   std::vector<std::vector<uint8_t>> commands;
   std::vector<bool> earlies;
@@ -180,7 +181,7 @@ TEST(ProtocolDeviceLink, AcksEachCommandWithTheNextExpectedSeq) {
   link.host_sends(41, kHeartbeat, sizeof kHeartbeat);
   EXPECT_EQ(device.poll(sink), 2u);
   ASSERT_EQ(sink.commands.size(), 2u);
-  EXPECT_EQ(sink.commands[0], std::vector<uint8_t>(kIdentify, kIdentify + 1));
+  EXPECT_EQ(sink.commands[0], std::vector<uint8_t>(kIdentify, kIdentify + sizeof kIdentify));
   const auto frames = link.device_frames();
   ASSERT_EQ(frames.size(), 2u);
   EXPECT_EQ(frames[0].first, 41);
@@ -384,9 +385,9 @@ TEST(ProtocolEndToEnd, EveryCommandArrivesOnceInOrderDespiteLossAndCorruption) {
     host.restart(200, 0);  // near the wrap on purpose
 
     std::vector<std::vector<uint8_t>> sent;
-    const uint8_t identify[] = {0x01};
-    ASSERT_TRUE(host.send(identify, 1, 0, wire));
-    sent.emplace_back(identify, identify + 1);
+    const uint8_t identify[] = {0x01, static_cast<uint8_t>(seed), 0x5e, 0x55, 0x10};  // a nonce per session
+    ASSERT_TRUE(host.send(identify, sizeof identify, 0, wire));
+    sent.emplace_back(identify, identify + sizeof identify);
     uint32_t next_command = 0;
     const uint32_t total = 300;
     for (uint32_t now = 0; now < 600000; ++now) {
@@ -419,9 +420,8 @@ TEST(ProtocolEndToEnd, EveryCommandArrivesOnceInOrderDespiteLossAndCorruption) {
       host.poll(now, wire);
       if (next_command == total && host.in_flight() == 0) break;
     }
-    // Identify is delivered each time it arrives (a lost identify_response
-    // must be answered again), so the session may open with repeats of it;
-    // every other command arrives exactly once, in order.
+    // A resent identify comes back early (answered again, not re-delivered);
+    // every command arrives exactly once, in order.
     std::vector<std::vector<uint8_t>> in_order;
     for (size_t i = 0; i < sink.commands.size(); ++i) {
       if (sink.earlies[i]) continue;

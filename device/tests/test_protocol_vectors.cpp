@@ -317,6 +317,7 @@ TEST_P(ReceiverScript, ReceiverDecidesAsSpecified) {
     }
     EXPECT_EQ(d.act_on_stop, e.at("act_on_stop").get<bool>());
     EXPECT_EQ(d.session_restart, e.at("session_restart").get<bool>());
+    EXPECT_EQ(d.repeat_identify, e.at("repeat_identify").get<bool>());
     EXPECT_EQ(receiver.next_expected_seq(), e.at("next_expected_seq").get<unsigned>());
   }
 }

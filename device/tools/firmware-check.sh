@@ -6,7 +6,8 @@
 # core (device/ports/bench/check_main.cpp) into a SAM3X8E image, prints its
 # flash and RAM use, and fails if any core object or the image uses a
 # double-precision soft-float routine (the M3 has no FPU; double costs
-# several times float) or a double libm function.
+# several times float) or a double libm function, or if the compiler finds
+# an implicit float -> double promotion (-Werror=double-promotion).
 #
 # Usage (from anywhere): bash device/tools/firmware-check.sh [-v]
 #   -v  also list each object's size
@@ -41,7 +42,7 @@ generated="$out/cmake/generated"
 CXX=arm-none-eabi-g++
 CPU=(-mcpu=cortex-m3 -mthumb)
 CXXFLAGS=("${CPU[@]}" -Os -std=c++17 -fno-exceptions -fno-rtti -ffunction-sections -fdata-sections
-  -fno-threadsafe-statics -Wall -Wextra -Wdouble-promotion -Wno-psabi
+  -fno-threadsafe-statics -Wall -Wextra -Wdouble-promotion -Werror=double-promotion -Wno-psabi
   -I"$device/core" -I"$generated" -I"$device/ports/bench")
 
 # Double-precision soft-float entry points (ARM RTABI and libgcc names) and

@@ -40,7 +40,7 @@ COUNTERS = ["frames_accepted", "bad_frames", "naks_sent", "overruns", "tx_droppe
 EVENT = [("event_index", "u32"), ("device_time_us", "u32")]
 
 MESSAGES = [
-    (0x01, "identify_request", []),
+    (0x01, "identify_request", [("session_nonce", "u32")]),
     (0x02, "host_heartbeat", [("host_time_ms", "u32")]),
     (0x03, "set_report_rate", [("report_rate_hz", "u16")]),
     (0x04, "configure",
@@ -57,17 +57,20 @@ MESSAGES = [
     (0x14, "clear_fault", [("fault_code", "u16")]),
     (0x15, "discomfort", []),
     (0x16, "unlock", [("config_crc", "u32")]),
+    (0x17, "set_position", [("femur_deg", "f32"), ("tibia_deg", "f32")]),
     (0x80, "ack", []),
     (0x81, "nak", [("reason", "u8")]),
     (0x82, "identify_response",
      [("protocol_hash", "u32"), ("boot_id", "u32"), ("queue_capacity", "u8"),
-      ("max_frame_bytes", "u8"), ("window_frames", "u8"), ("firmware_version", "c32")]),
-    (0x83, "device_heartbeat", [("device_time_us", "u32"), ("boot_id", "u32"), ("state", "u8")]),
+      ("max_frame_bytes", "u8"), ("window_frames", "u8"), ("firmware_version", "c32"),
+      ("session_nonce", "u32"), ("position_valid", "u8")]),
+    (0x83, "device_heartbeat",
+     [("device_time_us", "u32"), ("boot_id", "u32"), ("state", "u8"), ("position_valid", "u8")]),
     (0x84, "state_report",
      [("device_time_us", "u32"), ("state", "u8"), ("queue_credits", "u8"), ("fault_code", "u16"),
       ("config_crc", "u32"), ("segment_id", "u32"), ("segment_elapsed_ms", "u32")]
      + [(f"{link}_{f}", "f32") for link in ("femur", "tibia") for f in LINK_REPORT]
-     + [(c, "u32") for c in COUNTERS]),
+     + [(c, "u32") for c in COUNTERS] + [("position_valid", "u8")]),
     (0xA0, "fault_raised", EVENT + [("fault_code", "u16"), ("femur_deg", "f32"), ("tibia_deg", "f32")]),
     (0xA1, "resistance_detected",
      EVENT + [("link_mask", "u8"), ("femur_deg", "f32"), ("tibia_deg", "f32")]),
@@ -75,6 +78,9 @@ MESSAGES = [
     (0xA3, "hold_reached", EVENT + [("femur_deg", "f32"), ("tibia_deg", "f32")]),
     (0xA4, "command_rejected",
      EVENT + [("rejected_type", "u8"), ("reason", "u8"), ("detail", "u32")]),
+    (0xA5, "position_set",
+     EVENT + [("femur_deg", "f32"), ("tibia_deg", "f32"), ("femur_was_deg", "f32"),
+              ("tibia_was_deg", "f32")]),
 ]
 BY_NAME = {name: (type_id, fields) for type_id, name, fields in MESSAGES}
 STOP_COMMANDS = {0x10, 0x11, 0x15}
@@ -83,7 +89,7 @@ ENUM_RANGES = {  # (message, field): allowed values
     ("nak", "reason"): range(1, 3),
     ("device_heartbeat", "state"): range(0, 6),
     ("state_report", "state"): range(0, 6),
-    ("command_rejected", "reason"): range(1, 9),
+    ("command_rejected", "reason"): range(1, 10),
 }
 
 STRUCT_CODE = {"u8": "B", "u16": "H", "u32": "I", "f32": "f"}
@@ -272,20 +278,29 @@ class Receiver:
     def __init__(self):
         self.expected = 0
         self.nak_outstanding = False
+        self.session_nonce = None  # no session yet
 
     def frame(self, seq, payload):
-        out = {"verdict": None, "reply": "none", "act_on_stop": False, "session_restart": False}
+        out = {"verdict": None, "reply": "none", "act_on_stop": False, "session_restart": False,
+               "repeat_identify": False}
         kind = payload[0] if payload else 0
-        if kind == 0x01:
-            out["session_restart"] = seq != self.expected
-            self.expected = seq
+        status, _, values = decode_payload(payload)
+        repeat = False
+        if kind == 0x01 and status == "ok":
+            # A new nonce opens a session at any seq; the session's own nonce
+            # again (a resend, a stale copy) never rewinds.
+            repeat = values["session_nonce"] == self.session_nonce
+            if not repeat:
+                out["session_restart"] = seq != self.expected
+                self.expected = seq
+                self.session_nonce = values["session_nonce"]
         ahead = (seq - self.expected) % 256
         if ahead == 0:
             self.expected = (self.expected + 1) % 256
             self.nak_outstanding = False
             out.update(verdict="deliver", reply="ack")
         elif ahead >= 128:
-            out.update(verdict="duplicate", reply="ack")
+            out.update(verdict="duplicate", reply="ack", repeat_identify=repeat)
         else:
             out.update(verdict="out_of_order", act_on_stop=kind in STOP_COMMANDS)
             self._nak(out, "out_of_order")
@@ -293,7 +308,8 @@ class Receiver:
         return out
 
     def bad_frame(self):
-        out = {"verdict": "bad_frame", "reply": "none", "act_on_stop": False, "session_restart": False}
+        out = {"verdict": "bad_frame", "reply": "none", "act_on_stop": False, "session_restart": False,
+               "repeat_identify": False}
         self._nak(out, "bad_frame")
         out["next_expected_seq"] = self.expected
         return out
@@ -324,12 +340,13 @@ STATE_REPORT = {
     "tibia_velocity_deg_s": -1.5, "tibia_output_duty": -0.25,
     "frames_accepted": 1000, "bad_frames": 2, "naks_sent": 3, "overruns": 0, "tx_dropped": 1,
     "faults_raised": 0, "events_emitted": 41, "commands_rejected": 1,
-    "last_completed_segment_id": 41}
+    "last_completed_segment_id": 41, "position_valid": 1}
 
 MESSAGE_CASES = [
     # (case name, message, seq, fields)
-    ("identify_request", "identify_request", 0, {}),
-    ("identify_request_any_seq", "identify_request", 0xA5, {}),
+    ("identify_request", "identify_request", 0, {"session_nonce": 0x1D2C3B4A}),
+    ("identify_request_any_seq", "identify_request", 0xA5, {"session_nonce": 0xFFFFFFFF}),
+    ("identify_request_new_nonce", "identify_request", 0, {"session_nonce": 0x00C0FFEE}),
     ("host_heartbeat", "host_heartbeat", 7, {"host_time_ms": 86400000}),
     ("set_report_rate_default", "set_report_rate", 8, {"report_rate_hz": 100}),
     ("set_report_rate_off", "set_report_rate", 9, {"report_rate_hz": 0}),
@@ -348,21 +365,27 @@ MESSAGE_CASES = [
     ("clear_fault", "clear_fault", 17, {"fault_code": 0x0203}),
     ("discomfort", "discomfort", 18, {}),
     ("unlock", "unlock", 19, {"config_crc": CONFIGURE["config_crc"]}),
+    ("set_position", "set_position", 19, {"femur_deg": 12.5, "tibia_deg": -0.0}),
     ("ack", "ack", 20, {}),
     ("nak_bad_frame", "nak", 20, {"reason": 1}),
     ("nak_out_of_order", "nak", 20, {"reason": 2}),
     ("identify_response", "identify_response", 1,
      {"protocol_hash": PROTOCOL_HASH, "boot_id": 0xDEADBEEF, "queue_capacity": 16,
-      "max_frame_bytes": MAX_FRAME, "window_frames": WINDOW, "firmware_version": FIRMWARE}),
+      "max_frame_bytes": MAX_FRAME, "window_frames": WINDOW, "firmware_version": FIRMWARE,
+      "session_nonce": 0x1D2C3B4A, "position_valid": 1}),
     ("identify_response_longest_version", "identify_response", 1,
      {"protocol_hash": PROTOCOL_HASH, "boot_id": 1, "queue_capacity": 16,
-      "max_frame_bytes": MAX_FRAME, "window_frames": WINDOW, "firmware_version": "x" * 31}),
+      "max_frame_bytes": MAX_FRAME, "window_frames": WINDOW, "firmware_version": "x" * 31,
+      "session_nonce": 0, "position_valid": 0}),
     ("device_heartbeat", "device_heartbeat", 21,
-     {"device_time_us": 4294967295, "boot_id": 0x12345678, "state": 1}),
+     {"device_time_us": 4294967295, "boot_id": 0x12345678, "state": 1, "position_valid": 1}),
+    ("device_heartbeat_position_unknown", "device_heartbeat", 21,
+     {"device_time_us": 1000, "boot_id": 0x12345678, "state": 1, "position_valid": 0}),
     ("state_report", "state_report", 22, STATE_REPORT),
     ("state_report_fault", "state_report", 23,
      dict(STATE_REPORT, state=5, fault_code=0x0102, queue_credits=0, segment_id=0,
-          segment_elapsed_ms=0, femur_output_duty=0.0, tibia_output_duty=0.0, faults_raised=1)),
+          segment_elapsed_ms=0, femur_output_duty=0.0, tibia_output_duty=0.0, faults_raised=1,
+          position_valid=0)),
     ("fault_raised", "fault_raised", 24,
      {"event_index": 42, "device_time_us": 123460000, "fault_code": 0x0102, "femur_deg": 31.5,
       "tibia_deg": 44.75}),
@@ -376,6 +399,12 @@ MESSAGE_CASES = [
     ("command_rejected", "command_rejected", 24,
      {"event_index": 46, "device_time_us": 123500000, "rejected_type": 0x05, "reason": 5,
       "detail": 43}),
+    ("command_rejected_position_unknown", "command_rejected", 24,
+     {"event_index": 47, "device_time_us": 123510000, "rejected_type": 0x16, "reason": 9,
+      "detail": 0}),
+    ("position_set", "position_set", 24,
+     {"event_index": 48, "device_time_us": 123520000, "femur_deg": 12.5, "tibia_deg": 30.0,
+      "femur_was_deg": 0.25, "tibia_was_deg": -4.75}),
 ]
 
 
@@ -433,7 +462,11 @@ def payload_vectors():
         ("nak_reason_3", b"\x81\x03", "malformed"),
         ("state_report_state_6", with_byte(report, 5, 6), "malformed"),
         ("command_rejected_reason_0", with_byte(payload_of("command_rejected"), 10, 0), "malformed"),
-        ("command_rejected_reason_9", with_byte(payload_of("command_rejected"), 10, 9), "malformed"),
+        ("command_rejected_reason_10", with_byte(payload_of("command_rejected"), 10, 10), "malformed"),
+        ("identify_request_without_nonce", b"\x01", "malformed"),
+        ("set_position_nan_angle", payload_of("set_position")[:1] + nan + payload_of("set_position")[5:],
+         "malformed"),
+        ("set_position_one_byte_short", payload_of("set_position")[:-1], "malformed"),
         ("identify_response_version_unterminated", ident[:version_at] + b"v" * 32, "malformed"),
         ("identify_response_version_control_char",
          with_byte(ident, version_at + 2, 0x0A), "malformed"),
@@ -499,7 +532,14 @@ def receiver_vectors():
         ("in_order_from_identify",
          [(0, "identify_request"), (1, hb()), (2, hb()), (3, "queue_segment")]),
         ("identify_restarts_at_any_seq",
-         [(0, "identify_request"), (1, hb()), (200, "identify_request"), (201, hb()), (2, hb())]),
+         [(0, "identify_request"), (1, hb()), (200, "identify_request_new_nonce"), (201, hb()), (2, hb())]),
+        ("same_nonce_never_rewinds",
+         [(0, "identify_request"), (1, hb()), (2, "resume"), (1, "identify_request"), (2, "resume"),
+          (3, hb()), (0, "identify_request"), (4, hb())]),
+        ("same_nonce_at_expected_is_delivered_without_restart",
+         [(0, "identify_request"), (1, "identify_request"), (2, hb())]),
+        ("identify_without_nonce_does_not_restart",
+         [(0, "identify_request"), (1, hb()), (9, b"\x01"), (2, hb())]),
         ("duplicate_is_acked_not_delivered",
          [(0, "identify_request"), (1, hb()), (1, hb()), (0, "identify_request_dup"), (2, hb())]),
         ("lost_frame_naks_once_then_recovers",

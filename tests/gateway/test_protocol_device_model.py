@@ -18,7 +18,7 @@ import pathlib
 import pytest
 
 from rehap_gateway.protocol import FrameDecoder, FrameError, MessageType, decode_payload, encode_message_frame
-from rehap_gateway.protocol import PROTOCOL_HASH, Ack, IdentifyResponse, Nak, NakReason
+from rehap_gateway.protocol import PROTOCOL_HASH, Ack, DecodeError, IdentifyResponse, Nak, NakReason
 
 VECTORS = json.loads((pathlib.Path(__file__).parents[2] / "device/vectors/protocol.json").read_text())
 IDENTITY = IdentifyResponse(protocol_hash=PROTOCOL_HASH, boot_id=0xDEADBEEF, queue_capacity=16,
@@ -30,20 +30,30 @@ class ReceiverModel:
     def __init__(self) -> None:
         self.expected = 0
         self.nak_outstanding = False
+        self.session_nonce: int | None = None
 
     def frame(self, seq: int, payload: bytes) -> dict:
         kind = payload[0] if payload else 0
-        out = {"verdict": None, "reply": "none", "act_on_stop": False, "session_restart": False}
+        out = {"verdict": None, "reply": "none", "act_on_stop": False, "session_restart": False,
+               "repeat_identify": False}
+        repeat = False
         if kind == MessageType.IDENTIFY_REQUEST:
-            out["session_restart"] = seq != self.expected
-            self.expected = seq
+            try:
+                nonce = decode_payload(payload).session_nonce
+            except DecodeError:
+                nonce = None  # malformed: an ordinary frame, no new session
+            repeat = nonce is not None and nonce == self.session_nonce
+            if nonce is not None and not repeat:
+                out["session_restart"] = seq != self.expected
+                self.expected = seq
+                self.session_nonce = nonce
         ahead = (seq - self.expected) & 0xFF
         if ahead == 0:
             self.expected = (self.expected + 1) & 0xFF
             self.nak_outstanding = False
             out.update(verdict="deliver", reply="ack")
         elif ahead >= 128:
-            out.update(verdict="duplicate", reply="ack")
+            out.update(verdict="duplicate", reply="ack", repeat_identify=repeat)
         else:
             out.update(verdict="out_of_order", act_on_stop=kind in STOPS)
             self._nak(out, "out_of_order")
@@ -51,7 +61,8 @@ class ReceiverModel:
         return out
 
     def bad_frame(self) -> dict:
-        out = {"verdict": "bad_frame", "reply": "none", "act_on_stop": False, "session_restart": False}
+        out = {"verdict": "bad_frame", "reply": "none", "act_on_stop": False, "session_restart": False,
+               "repeat_identify": False}
         self._nak(out, "bad_frame")
         out["next_expected_seq"] = self.expected
         return out
@@ -84,7 +95,8 @@ class DeviceModel:
                     (self.delivered if decision["verdict"] == "deliver" else self.stops_acted_early).append(message)
             if decision["reply"] == "ack":
                 replies += encode_message_frame(self.receiver.expected, Ack())
-                if decision["verdict"] == "deliver" and event.message_type == MessageType.IDENTIFY_REQUEST:
+                if event.message_type == MessageType.IDENTIFY_REQUEST and (
+                        decision["verdict"] == "deliver" or decision["repeat_identify"]):
                     replies += encode_message_frame(self.receiver.expected, IDENTITY)
             elif decision["reply"] == "nak":
                 reason = NakReason.BAD_FRAME if decision["nak_reason"] == "bad_frame" else NakReason.OUT_OF_ORDER

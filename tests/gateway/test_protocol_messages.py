@@ -81,14 +81,29 @@ def test_any_payload_decodes_canonically_or_raises_decode_error(payload):
 def test_a_known_type_with_random_body_never_raises_anything_else(cls, data):
     payload = bytes([cls.TYPE]) + data.draw(st.binary(min_size=cls.PAYLOAD_BYTES - 1, max_size=cls.PAYLOAD_BYTES - 1))
     try:
-        assert decode_payload(payload).encode() == payload
+        message = decode_payload(payload)
     except DecodeError as error:
         assert error.status == "malformed"
+        return
+    again = message.encode()
+    if again != payload:
+        # A signalling NaN in a report comes back quiet (a Python float is a
+        # double): the same message, the NaN's quiet bit set. Nothing else
+        # may differ.
+        assert len(again) == len(payload) and _same_values(decode_payload(again), message)
+
+
+def _same_values(a, b) -> bool:
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if not (x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y))):
+            return False
+    return True
 
 
 def test_payload_sizes_are_the_specs():
     sizes = {cls.NAME: cls.PAYLOAD_BYTES for cls in MESSAGE_CLASSES.values()}
-    assert sizes["state_report"] == 89 and sizes["configure"] == 42 and sizes["identify_response"] == 44
+    assert sizes["state_report"] == 90 and sizes["configure"] == 42 and sizes["identify_response"] == 49
     assert sizes["queue_segment"] == 25 and sizes["command_rejected"] == 15 and sizes["ack"] == 1
 
 
@@ -96,7 +111,7 @@ def test_classification_follows_the_type_ids():
     stops = {cls.NAME for cls in MESSAGE_CLASSES.values() if cls.STOP}
     realtime = {cls.NAME for cls in MESSAGE_CLASSES.values() if cls.REALTIME}
     assert stops == {"estop", "hold", "discomfort"}
-    assert realtime == {"estop", "hold", "resume", "cancel", "clear_fault", "discomfort", "unlock"}
+    assert realtime == {"estop", "hold", "resume", "cancel", "clear_fault", "discomfort", "unlock", "set_position"}
     assert all(issubclass(cls, HostMessage) == (cls.TYPE < 0x80) == cls.HOST_TO_DEVICE for cls in MESSAGE_CLASSES.values())
 
 

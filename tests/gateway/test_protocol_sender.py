@@ -73,7 +73,7 @@ def test_a_session_opens_with_a_sync_byte_and_identify_alone_at_the_chosen_seq()
     sender = HostSender()
     sender.start_session(0, first_seq=200)
     frames, synced = written(sender)
-    assert synced and frames == [(200, IdentifyRequest())]
+    assert synced and frames == [(200, IdentifyRequest(session_nonce=sender.session_nonce))]
     assert sender.opening and sender.window_full and sender.next_seq == 201
 
 
@@ -84,6 +84,23 @@ def test_the_starting_seq_is_random_per_session():
         sender.start_session(0)
         seqs.add(written(sender)[0][0][0])
     assert len(seqs) > 10
+
+
+def test_each_session_identifies_with_a_fresh_random_nonce_and_a_resend_keeps_it():
+    # The device rewinds its sequence only for a new nonce (PROTOCOL.md §5.2):
+    # a resend must carry the same one, a new session a new one.
+    sender = HostSender()
+    nonces = []
+    for _ in range(20):
+        sender.start_session(0, first_seq=5)
+        frames, _ = written(sender)
+        assert frames == [(5, IdentifyRequest(session_nonce=sender.session_nonce))]
+        sender.poll(RETRANSMIT_INITIAL_MS)  # the identify resent on timeout
+        assert written(sender)[0] == frames
+        nonces.append(sender.session_nonce)
+    assert len(set(nonces)) == len(nonces)
+    sender.start_session(0, session_nonce=0x1D2C3B4A)
+    assert written(sender)[0][0][1].session_nonce == 0x1D2C3B4A
 
 
 def test_nothing_else_is_sent_until_the_identify_response_counts_in_our_numbering():
@@ -112,7 +129,7 @@ def test_a_lost_identify_is_sent_again_on_timeout():
     sender.data_to_send()
     sender.poll(RETRANSMIT_INITIAL_MS)
     frames, synced = written(sender)
-    assert synced and frames == [(7, IdentifyRequest())]
+    assert synced and frames == [(7, IdentifyRequest(session_nonce=sender.session_nonce))]
 
 
 def test_submitting_before_any_session_or_a_non_command_is_refused():
@@ -133,7 +150,7 @@ def test_a_new_session_drops_and_returns_what_was_not_acknowledged():
     assert sender.unacknowledged() == [segment(i) for i in range(3, 11)]
     dropped = sender.start_session(2, first_seq=99)
     assert dropped == [(t, segment(i)) for t, i in zip(tickets[2:], range(3, 11))]
-    assert sender.opening and sender.pending == 0 and written(sender)[0] == [(99, IdentifyRequest())]
+    assert sender.opening and sender.pending == 0 and written(sender)[0] == [(99, IdentifyRequest(session_nonce=sender.session_nonce))]
 
 
 # ------------------------------------------------------------- the window
@@ -356,8 +373,9 @@ def run_over_a_hostile_link(seed, byte_error_rate, commands):
         return bytes(out)
 
     sender, device, host_decoder = HostSender(), DeviceModel(), FrameDecoder()
-    sender.start_session(0, first_seq=rng.randrange(256))
+    sender.start_session(0, first_seq=rng.randrange(256), session_nonce=rng.getrandbits(32))
     to_device, to_host, queue = b"", b"", list(commands)
+    opened_ms = None
     for now in range(1, 120_000):
         if to_device:
             to_host += device.receive(to_device)
@@ -367,12 +385,14 @@ def run_over_a_hostile_link(seed, byte_error_rate, commands):
         for frame in host_decoder.feed(hostile(to_host)):
             sender.on_frame(frame, now)
         to_host = b""
+        if opened_ms is None and sender.is_open:
+            opened_ms = now
         while sender.is_open and queue and sender.pending < 4:
             sender.submit(queue.pop(0), now)
         sender.poll(now)
         to_device = hostile(sender.data_to_send())
         if not queue and sender.is_open and sender.in_flight == 0 and sender.pending == 0:
-            return sender, device, now
+            return sender, device, now, opened_ms
     raise AssertionError("the link never delivered everything")
 
 
@@ -385,10 +405,12 @@ def _heartbeat(device):
 @pytest.mark.parametrize("byte_error_rate", [0.0, 0.01, 0.02])
 def test_every_command_arrives_exactly_once_and_in_order_over_a_hostile_link(seed, byte_error_rate):
     commands = [segment(i) if i % 7 else Hold() for i in range(1, 61)]
-    sender, device, done_ms = run_over_a_hostile_link(seed, byte_error_rate, commands)
+    sender, device, done_ms, opened_ms = run_over_a_hostile_link(seed, byte_error_rate, commands)
     executed = [m for m in device.delivered if not isinstance(m, (IdentifyRequest, HostHeartbeat))]
     assert executed == commands
     assert all(m.STOP for m in device.stops_acted_early)
     assert RETRANSMIT_MIN_MS <= sender.rto_ms <= RETRANSMIT_MAX_MS
     if byte_error_rate <= 0.01:  # the 1 % costs well under a second for 60 commands
-        assert done_ms < 2_000
+        # (counted from the session's opening: a lost identify_response costs
+        # a doubling RTO per loss before any command may go)
+        assert done_ms - opened_ms < 2_000

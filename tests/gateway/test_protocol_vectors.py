@@ -61,7 +61,7 @@ def test_canonical_description_is_the_vectors():
 
 
 def test_protocol_hash_computed_from_our_tables_is_the_vectors_and_the_specs():
-    assert PROTOCOL_HASH == VECTORS["protocol"]["hash"] == 0x688A7A62
+    assert PROTOCOL_HASH == VECTORS["protocol"]["hash"] == 0x2AF30673
     spec = (pathlib.Path(__file__).parents[2] / "device/PROTOCOL.md").read_text()
     assert f"**`0x{PROTOCOL_HASH:08x}`**" in spec
 

@@ -6,14 +6,22 @@
 
 namespace rehap::control {
 
-LegModel LegModel::from_patient(float height_m, float body_mass_kg) {
+LegModel LegModel::patient_only(float height_m, float body_mass_kg) {
   LegModel leg;
   leg.femur_length_m = clamp_f(0.245f * height_m, kMinSegmentM, kMaxSegmentM);
-  const float tibia_length_m = clamp_f(0.285f * height_m, kMinSegmentM, kMaxSegmentM);
   leg.thigh_mass_kg = 0.103f * body_mass_kg;
   leg.thigh_com_m = 0.433f * leg.femur_length_m;
   leg.shank_mass_kg = 0.058f * body_mass_kg;
-  leg.shank_com_m = 0.606f * tibia_length_m;
+  leg.shank_com_m = 0.606f * kShankSegmentFraction * height_m;
+  return leg;
+}
+
+LegModel LegModel::from_patient(float height_m, float body_mass_kg) {
+  LegModel leg = patient_only(height_m, body_mass_kg);
+  const float tibia_length_m = clamp_f(0.285f * height_m, kMinSegmentM, kMaxSegmentM);
+  leg.add_to_thigh(kFemurLinkMassKg, 0.5f * leg.femur_length_m);
+  leg.add_to_thigh(kTibiaMotorMassKg, leg.femur_length_m);
+  leg.add_to_shank(kTibiaLinkMassKg, 0.5f * tibia_length_m);
   return leg;
 }
 

@@ -4,8 +4,13 @@
 // femur 0.245 H, tibia 0.285 H), clamped to the links' 0.3-0.5 m adjustable
 // range; masses from the body weight (the paper's Table 2: thigh 10.3 %,
 // shank + foot 5.8 %); centres of mass at 0.433 of the femur from the hip
-// and 0.606 of the tibia from the knee (Winter). The links' and motors' own
-// masses can be added as an extra mass at an extra radius on each segment.
+// and 0.606 from the knee of Winter's leg segment, which is 0.246 H long
+// (knee to ankle; the 0.285 H tibia link reaches the sole, and Winter's
+// fraction is not a fraction of it). from_patient() also adds the machine's
+// own moving masses (the constants below, the same numbers as rehap-sim's
+// plant_default.json): the femur link, the tibia motor carried at the knee,
+// the tibia link, so the feed-forward lifts what the motors really lift.
+// patient_only() is the anthropometry alone.
 //
 // Angles follow controller.hpp: femur = hip flexion from level, tibia = knee
 // flexion, shank elevation = femur - tibia. With V the potential energy,
@@ -20,7 +25,8 @@
 // so the femur's load depends on both angles and the tibia's on both too.
 // Positive means "the motor must push the angle up to hold": a level leg
 // needs a positive femur torque and a negative tibia torque (gravity bends
-// the knee). For 75 kg, 1.75 m, leg level: femur 45.3 Nm, tibia -12.9 Nm.
+// the knee). For 75 kg, 1.75 m, leg level: patient alone femur 43.5 Nm,
+// tibia -11.1 Nm; with the machine's masses 60.0 / -13.6 Nm (as the plant).
 #pragma once
 
 #include "hal/hardware.hpp"
@@ -36,9 +42,22 @@ struct LegModel {
 
   static constexpr float kMinSegmentM = 0.3f;
   static constexpr float kMaxSegmentM = 0.5f;
+  // Winter's leg segment (knee to ankle) as a fraction of height: the
+  // length his shank centre-of-mass fraction (0.606) refers to.
+  static constexpr float kShankSegmentFraction = 0.246f;
+  // The machine's moving masses (estimates until the robot is weighed; keep
+  // them equal to device/sim/plant_default.json): uniform links with their
+  // centres at mid-length, the tibia's wiper motor at the knee.
+  static constexpr float kFemurLinkMassKg = 1.5f;
+  static constexpr float kTibiaLinkMassKg = 1.0f;
+  static constexpr float kTibiaMotorMassKg = 1.6f;
 
-  // The paper's anthropometry for a patient of this height and weight.
+  // The patient's leg on the machine: the paper's anthropometry for this
+  // height and weight plus the links and the tibia motor (what the device
+  // feeds forward).
   static LegModel from_patient(float height_m, float body_mass_kg);
+  // The paper's anthropometry alone.
+  static LegModel patient_only(float height_m, float body_mass_kg);
 
   // Adds a rigid mass (link, clamps, motor) at radius_m from the joint.
   void add_to_thigh(float mass_kg, float radius_m);

@@ -5,29 +5,57 @@
 
 namespace rehap::control {
 
-// Wiper motor: ~50 rpm no-load at 12 V = 300 deg/s at the output, ~17 N m
-// stall. The femur's 1:8 chain makes that 37.5 deg/s and ~130 N m (with
-// ~95 % chain efficiency). Feedback gains: full duty at 20 deg of error,
-// the integrator removes 1 deg in ~1 s. Untuned: rehap-sim tunes them.
+// The defaults are the drive train's physics (REFERENCE.md's wiper motor, the
+// numbers rehap-sim's plant_default.json holds: 12 V, R 0.6 ohm, Kt = Ke
+// 0.035, worm 1:60 at 40 %, the femur's 1:8 chain at 90 %), then the
+// feedback gains tuned on rehap-sim (bench/tracking, device/sim/README.md).
+// Per joint, N the total reduction, eta the driving efficiency:
+//   stall torque  Kt V/R N eta         femur 0.035*20*480*0.36 = 121 N m,
+//                                       tibia 0.035*20*60*0.40 = 16.8 N m
+//   speed duty    (Ke N + R b_m N/Kt + R b_j/(N eta Kt)) / V per rad/s
+//                                       femur 1/37.7 deg/s, tibia 1/293 deg/s
+//   Coulomb duty  (brushes 0.02 N m x N eta + bearings) / stall torque
+//                                       femur (3.46 + 1.0)/121 = 0.037,
+//                                       tibia (0.48 + 0.3)/16.8 = 0.046
+//   lowering      the worm still has to be driven: (1/eta_worm - 2) x chain
+//                 of the load through the ideal gear, = 0.45 x 0.36 = 0.162
+//                 (femur), 0.5 x 0.4 = 0.20 (tibia) of |g| / stall torque
+//   dead zone     the H-bridge's 4 %.
 RehapPid::Config RehapPid::femur_defaults() {
   Config c{};
   c.link = hal::Link::kFemur;
-  c.kp_per_deg = 0.05f;
-  c.ki_per_deg_s = 0.05f;
+  c.kp_per_deg = 0.10f;
+  c.ki_per_deg_s = 0.30f;
   c.kd_per_deg_s = 0.002f;
-  c.integral_limit_duty = 0.3f;
-  c.kv_ff_per_deg_s = 1.0f / 37.5f;
+  c.integral_limit_duty = 0.4f;
+  c.kv_ff_per_deg_s = 1.0f / 37.7f;
   c.ka_ff_per_deg_s2 = 0.0f;
-  c.stall_torque_nm = 130.0f;
+  c.stall_torque_nm = 121.0f;
   c.gravity_lift_gain = 1.0f;
-  c.gravity_lower_gain = 0.15f;
-  c.coulomb_duty = 0.03f;
+  // Lowering, the worm overhauls: the motor's current mostly feeds R i, so
+  // speed answers the duty as steeply as lifting does (1 % of duty is
+  // 3 deg/s at the knee) and an over-estimate races the link. The physics
+  // says 0.162 / 0.20; a smaller gain errs on the safe side, and the
+  // breakaway ramp finds the rest.
+  c.gravity_lower_gain = 0.12f;
+  c.gravity_lower_breakaway_gain = 0.14f;
+  c.coulomb_duty = 0.037f;
   c.direction_band_deg_s = 0.5f;
-  c.deadzone_duty = 0.08f;
+  c.deadzone_duty = 0.04f;
   c.deadzone_ramp_duty = 0.02f;
   c.hold_band_deg = 0.1f;
+  c.creep_speed_deg_s = 3.0f;
+  c.catch_speed_deg_s = 5.0f;
+  c.breakaway_rate_duty_s = 1.5f;
+  c.race_margin_deg_s = 4.0f;
+  c.stuck_time_s = 0.04f;
+  c.race_bleed_duty_s = 3.0f;
   c.max_duty = 1.0f;
   c.max_slew_duty_s = 8.0f;
+  // Falling faster (40 duty/s) helps the knee's lowering jump (2 of the 3
+  // paper tibia runs complete instead of 0) but makes the host-port
+  // integrator plant of test_device_random_commands overspeed: kept equal.
+  c.max_release_duty_s = 8.0f;
   c.nominal_dt_s = 0.0025f;
   return c;
 }
@@ -35,11 +63,19 @@ RehapPid::Config RehapPid::femur_defaults() {
 RehapPid::Config RehapPid::tibia_defaults() {
   Config c = femur_defaults();
   c.link = hal::Link::kTibia;
-  c.kp_per_deg = 0.04f;
-  c.ki_per_deg_s = 0.04f;
-  c.kd_per_deg_s = 0.001f;
-  c.kv_ff_per_deg_s = 1.0f / 300.0f;
-  c.stall_torque_nm = 17.0f;
+  // The knee is direct (1:60): 1 % of duty is 3 deg/s, eight times the
+  // hip's, so a fifth of its gain gives the same loop speed.
+  c.kp_per_deg = 0.025f;
+  c.ki_per_deg_s = 0.06f;
+  c.kd_per_deg_s = 0.0015f;
+  c.kv_ff_per_deg_s = 1.0f / 293.0f;
+  c.stall_torque_nm = 16.8f;
+  c.creep_speed_deg_s = 5.0f;
+  c.catch_speed_deg_s = 7.0f;
+  c.breakaway_rate_duty_s = 0.6f;  // 1 % of duty is 3 deg/s on the direct-drive knee
+  c.gravity_lower_gain = 0.05f;
+  c.gravity_lower_breakaway_gain = 0.15f;
+  c.coulomb_duty = 0.046f;
   return c;
 }
 
@@ -64,6 +100,11 @@ void RehapPid::reset() {
   feedforward_ = 0.0f;
   gravity_ = 0.0f;
   saturated_ = false;
+  catching_ = false;
+  catch_sign_ = 0.0f;
+  broke_loose_ = false;
+  slewing_ = false;
+  stopped_s_ = 0.0f;
 }
 
 // Direction of motion in [-1, 1], smoothed over direction_band_deg_s.
@@ -103,15 +144,16 @@ float RehapPid::cached_load_fraction(const JointSample& sample) {
 
 float RehapPid::gravity_feedforward(const JointSample& sample) const {
   const LegAngles a = leg_angles(config_.link, sample);
-  return gravity_feedforward(load_fraction(a.femur_deg, a.tibia_deg), direction(sample.reference_deg_s));
+  return gravity_feedforward(load_fraction(a.femur_deg, a.tibia_deg), direction(sample.reference_deg_s), false);
 }
 
 // The worm holds at rest (w = 0: no duty); lifting (moving the way the
 // holding torque points) takes the whole load, lowering a little of it.
-float RehapPid::gravity_feedforward(float load, float w) const {
+float RehapPid::gravity_feedforward(float load, float w, bool breaking_loose) const {
   if (is_zero(w) || !is_positive(inv_stall_torque_)) return 0.0f;
   const bool lifting = is_positive(w) == is_positive(load);
-  const float gain = lifting ? config_.gravity_lift_gain : config_.gravity_lower_gain;
+  const float gain = lifting ? config_.gravity_lift_gain
+                             : (breaking_loose ? config_.gravity_lower_breakaway_gain : config_.gravity_lower_gain);
   return w * abs_f(load) * gain;
 }
 
@@ -129,23 +171,111 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
   const float error_deg = sample.reference_deg - sample.measured_deg;
   const float error_rate_deg_s = sample.reference_deg_s - sample.measured_deg_s;
 
-  const float w = direction(sample.reference_deg_s);
-  gravity_ = is_zero(w) || !is_positive(inv_stall_torque_) ? 0.0f : gravity_feedforward(cached_load_fraction(sample), w);
-  feedforward_ = config_.kv_ff_per_deg_s * sample.reference_deg_s +
-                 config_.ka_ff_per_deg_s2 * sample.reference_deg_s2 + gravity_ + w * config_.coulomb_duty;
+  // Creeping: the reference is still or slower than the stall monitor can
+  // see motion at. The worm holds the leg inside the hold band (duty 0);
+  // outside it, a catch-up burst at catch_speed_deg_s until the link crosses
+  // the reference, then rest again.
+  const bool creeping = lt_f(abs_f(sample.reference_deg_s), config_.creep_speed_deg_s);
+  // How long the encoder has not counted.
+  if (sample.measured_deg == last_measured_deg_) {
+    stopped_s_ += dt_s;
+  } else {
+    stopped_s_ = 0.0f;
+    last_measured_deg_ = sample.measured_deg;
+  }
+  if (!creeping) {
+    catching_ = false;
+  } else if (catching_) {
+    if (sign_f(error_deg) != catch_sign_) catching_ = false;  // crossed (or reached) it
+  } else if (!lt_f(abs_f(error_deg), config_.hold_band_deg) &&
+             // Ahead of a (slowly) moving reference: it comes to the link;
+             // bursting back would only start a limit cycle.
+             !(sign_f(error_deg) * sign_f(sample.reference_deg_s) < 0.0f &&
+               lt_f(abs_f(error_deg), 3.0f * config_.hold_band_deg))) {
+    catching_ = true;
+    catch_sign_ = sign_f(error_deg);
+    broke_loose_ = false;
+    burst_start_deg_ = sample.measured_deg;
+  }
+
+  // Direction of the motion the feed-forward serves, and its speed term.
+  float w = 0.0f;
+  float speed_ff = 0.0f;
+  if (!creeping) {
+    w = direction(sample.reference_deg_s);
+    speed_ff = config_.kv_ff_per_deg_s * sample.reference_deg_s;
+  } else if (catching_) {
+    w = catch_sign_;
+    speed_ff = config_.kv_ff_per_deg_s * config_.catch_speed_deg_s * catch_sign_;
+  }
+  // A link at rest must first break the worm loose; lowering, that takes
+  // more than keeping it moving (the plant's stick-slip: the knee at 60 kg,
+  // shank level, starts at 0.19 duty and then runs at 24 deg/s, where 0.12
+  // would keep it moving at 2 deg/s).
+  const bool at_rest = !lt_f(stopped_s_, config_.stuck_time_s);
+  const float load = is_zero(w) || !is_positive(inv_stall_torque_) ? 0.0f : cached_load_fraction(sample);
+  lowering_ = !is_zero(w) && !is_zero(load) && is_positive(w) != is_positive(load);
+  gravity_ = is_zero(w) || !is_positive(inv_stall_torque_) ? 0.0f : gravity_feedforward(load, w, at_rest);
+  feedforward_ = speed_ff + config_.ka_ff_per_deg_s2 * sample.reference_deg_s2 + gravity_ + w * config_.coulomb_duty;
 
   float target;
-  const bool still = is_zero(sample.reference_deg_s);
-  if (still && lt_f(abs_f(error_deg), config_.hold_band_deg)) {
-    // Close enough, and the worm holds: rest the motor, freeze the integral.
+  if (creeping && !catching_) {
+    // Close enough, and the worm holds: rest the motor, keep the integral
+    // (it is the model's error, needed again at the next burst).
     target = 0.0f;
     saturated_ = false;
   } else {
-    const float proportional = config_.kp_per_deg * error_deg + config_.kd_per_deg_s * error_rate_deg_s;
-    const float candidate_integral =
-        clamp_f(integral_duty_ + config_.ki_per_deg_s * error_deg * dt_s, -config_.integral_limit_duty,
-                config_.integral_limit_duty);
-    const float unclamped = compensate_deadzone(feedforward_ + proportional + candidate_integral);
+    float proportional = 0.0f;
+    float candidate_integral = integral_duty_;
+    if (creeping) {
+      // A burst: the feed-forward sets the speed. Whatever the model got
+      // wrong (load, friction, motor constants) shows as a link that does
+      // not break loose: until the encoder has counted, the integral ramps
+      // at breakaway_rate, so the link moves well inside the stall
+      // monitor's 200 ms; it keeps what it learnt for the next burst.
+      // (A link still coasting backwards from the last burst has not broken
+      // loose: the burst's start follows it until it moves the right way.)
+      const float moved = (sample.measured_deg - burst_start_deg_) * catch_sign_;
+      if (lt_f(moved, 0.0f)) burst_start_deg_ = sample.measured_deg;
+      if (gt_f(moved, 0.0f)) broke_loose_ = true;
+      // Ramp only while the output keeps up (not slew-limited), so the
+      // integral never runs ahead of what the motor has been given.
+      // Only a link at rest is held by its worm: one that moves (the wrong
+      // way: pushed, dragged) is not helped by pushing harder.
+      if (!broke_loose_ && !slewing_ && !lt_f(stopped_s_, config_.stuck_time_s)) {
+        candidate_integral += catch_sign_ * config_.breakaway_rate_duty_s * dt_s;
+      }
+      // Lowering, the worm's stiction makes the link jump once loose (the
+      // knee: 0 to 20 deg/s within a count): a burst is one impulse, cut
+      // at the first count; the link coasts a few tenths of a degree.
+      if (broke_loose_ && lowering_) {
+        catching_ = false;
+        feedforward_ = 0.0f;
+        candidate_integral = integral_duty_;
+      }
+    } else {
+      proportional = config_.kp_per_deg * error_deg + config_.kd_per_deg_s * error_rate_deg_s;
+      // Not while the output is still slewing to its target: the motor has
+      // not been given what the integral already asks for.
+      if (!slewing_) candidate_integral += config_.ki_per_deg_s * error_deg * dt_s;
+      // Stuck while the reference moves on (the worm took more than the
+      // model said): break it loose at the breakaway rate, as a burst does.
+      if (!slewing_ && gt_f(stopped_s_, config_.stuck_time_s)) {
+        candidate_integral += w * config_.breakaway_rate_duty_s * dt_s;
+      }
+    }
+    // Racing: the link runs faster than asked, along the motion, by more
+    // than race_margin (a feed-forward or a learnt integral too high, most
+    // likely just after breaking loose): give the integral back at the
+    // race_bleed rate, long before the overspeed monitor (1.2 v_max, 20 ms).
+    const float commanded_speed = creeping ? config_.catch_speed_deg_s : abs_f(sample.reference_deg_s);
+    if (!is_zero(w) && sign_f(sample.measured_deg_s) == sign_f(w) &&
+        gt_f(abs_f(sample.measured_deg_s) - commanded_speed, config_.race_margin_deg_s)) {
+      candidate_integral -= sign_f(w) * config_.race_bleed_duty_s * dt_s;
+    }
+    candidate_integral = clamp_f(candidate_integral, -config_.integral_limit_duty, config_.integral_limit_duty);
+    const float unclamped =
+        catching_ || !creeping ? compensate_deadzone(feedforward_ + proportional + candidate_integral) : 0.0f;
     saturated_ = gt_f(abs_f(unclamped), config_.max_duty);
     // Conditional integration: accept the new integral unless saturated in
     // the direction the error pushes.
@@ -159,8 +289,14 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
   target = clamp_f(target, -config_.max_duty, config_.max_duty);
 
   // Slew limit: the gearbox and the patient see no step in torque.
-  const float step = config_.max_slew_duty_s * dt_s;
-  const float duty = clamp_f(target, last_duty_ - step, last_duty_ + step);
+  // Towards zero it may fall faster (max_release_duty_s): less torque is
+  // never a shock, and the worm holds the leg.
+  const float rise = config_.max_slew_duty_s * dt_s;
+  const float fall = config_.max_release_duty_s * dt_s;
+  const float up = is_negative(last_duty_) ? fall : rise;
+  const float down = is_positive(last_duty_) ? fall : rise;
+  const float duty = clamp_f(target, last_duty_ - down, last_duty_ + up);
+  slewing_ = !(duty == target);
   last_duty_ = duty;
   return duty;
 }

@@ -66,15 +66,26 @@ class RehapPid final : public Controller {
     float ka_ff_per_deg_s2;    // inertia; 0 by default (tiny at these speeds)
     float stall_torque_nm;     // at the joint, after all gearing
     float gravity_lift_gain;   // k_lift
-    float gravity_lower_gain;  // k_lower
+    float gravity_lower_gain;  // k_lower, moving
+    float gravity_lower_breakaway_gain;  // k_lower from rest (the worm's stiction)
     float coulomb_duty;        // friction, as a duty
     float direction_band_deg_s;  // |v_ref| above which w = +-1
     // Output stage.
     float deadzone_duty;
     float deadzone_ramp_duty;
     float hold_band_deg;
+    // Below creep_speed_deg_s of reference speed the link moves in bursts
+    // (see update()): at catch_speed_deg_s, the integral ramping at
+    // breakaway_rate_duty_s while the link fails to break loose.
+    float creep_speed_deg_s;
+    float catch_speed_deg_s;
+    float breakaway_rate_duty_s;
+    float race_margin_deg_s;  // faster than commanded by this: bleed the integral
+    float race_bleed_duty_s;  // ... at this rate
+    float stuck_time_s;       // moving reference, no count for this long: ramp as at breakaway
     float max_duty;
     float max_slew_duty_s;
+    float max_release_duty_s;  // |duty| may fall this fast (towards zero)
     float nominal_dt_s;
   };
 
@@ -112,7 +123,7 @@ class RehapPid final : public Controller {
  private:
   float compensate_deadzone(float u) const;
   float direction(float reference_deg_s) const;
-  float gravity_feedforward(float load, float w) const;
+  float gravity_feedforward(float load, float w, bool breaking_loose) const;
   float load_fraction(float femur_deg, float tibia_deg) const;
   float cached_load_fraction(const JointSample& sample);
 
@@ -130,6 +141,14 @@ class RehapPid final : public Controller {
   float feedforward_ = 0.0f;
   float gravity_ = 0.0f;
   bool saturated_ = false;
+  bool catching_ = false;
+  float catch_sign_ = 0.0f;
+  bool broke_loose_ = false;
+  bool slewing_ = false;
+  float stopped_s_ = 0.0f;
+  bool lowering_ = false;
+  float last_measured_deg_ = 0.0f;
+  float burst_start_deg_ = 0.0f;
 };
 
 }  // namespace rehap::control

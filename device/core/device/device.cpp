@@ -2,6 +2,8 @@
 // are in device_commands.cpp, reports and events in device_reports.cpp.
 #include "device/device.hpp"
 
+#include "control/units.hpp"
+
 namespace rehap::device {
 
 using safety::FaultCode;
@@ -44,6 +46,7 @@ Device::Device(hal::Clock& clock, hal::EncoderInput& encoders, hal::MotorOutput&
 bool Device::set_options(const DeviceOptions& options) {
   if (started_ || !options.valid()) return false;
   options_ = options;
+  angles_valid_ = false;  // a new calibration: convert afresh
   apply_safety_limits();
   return true;
 }
@@ -78,6 +81,7 @@ void Device::start() {
   tasks_.add(comm, &Device::comm_task, this);
 
   report_period_us_ = options_.report_rate_hz > 0 ? 1000000u / options_.report_rate_hz : 0u;
+  pd_period_s_ = static_cast<float>(options_.pd_period_us) * 1.0e-6f;
   sample_encoders();
   executor_.hold_still(measured_deg_);
   queue_.flush(measured_deg_);
@@ -94,6 +98,8 @@ void Device::poll() {
   if (!started_) return;
   tasks_.poll();
   if (tasks_.overrun_flag()) {
+    latch_counts();  // enter_fault records and holds the angles of now
+    update_angles();
     // Timing is what every check relies on: with the motors enabled a
     // missed deadline is a fault; with them off it is only counted.
     if (machine_.motors_allowed()) {
@@ -102,30 +108,83 @@ void Device::poll() {
     }
     tasks_.clear_overrun_flag();
   }
-  if (tasks_.all_deadlines_met()) watchdog_.kick();
+  // The watchdog proves the control loop alive, not the main loop: kick only
+  // after a clean PD period. The PD task ran since the last kick (a frozen
+  // clock runs no task), time moved on, and no deadline was missed in a whole
+  // PD period: a miss restarts the count, and the next kick needs two PD
+  // runs after it with no miss in between. A loop that keeps missing (even
+  // every other period) lets the watchdog bite.
+  const uint32_t pd_runs = tasks_.stats(static_cast<uint8_t>(sched::Task::kPd)).runs;
+  const uint32_t misses = tasks_.total_misses();
+  const uint32_t now = clock_.now_us();
+  if (misses != misses_seen_) {
+    misses_seen_ = misses;
+    pd_runs_at_miss_ = pd_runs;
+    return;
+  }
+  const bool clean_period = pd_runs - pd_runs_at_miss_ >= 2u;
+  if (clean_period && pd_runs != pd_runs_at_kick_ && now != last_kick_us_ &&
+      tasks_.all_deadlines_met()) {
+    pd_runs_at_kick_ = pd_runs;
+    last_kick_us_ = now;
+    watchdog_.kick();
+  }
+}
+
+void Device::set_reset_cause(hal::ResetCause cause) {
+  if (started_) return;
+  if (!hal::position_known_after(cause)) supervisor_.invalidate_position();
 }
 
 void Device::on_encoder_edge() { encoder_edges_ = encoder_edges_ + 1u; }
 
-void Device::emergency_stop() { enter_fault(FaultCode::kEmergencyStop, safety::kNoLink, 0.0f); }
+void Device::emergency_stop() {
+  latch_counts();
+  update_angles();
+  enter_fault(FaultCode::kEmergencyStop, safety::kNoLink, 0.0f);
+}
 
 // ---------------------------------------------------------------------------
 // Tasks
 
-void Device::error_task(void* self) { static_cast<Device*>(self)->sample_encoders(); }
+void Device::error_task(void* self) { static_cast<Device*>(self)->latch_counts(); }
 void Device::pd_task(void* self) { static_cast<Device*>(self)->run_pd(); }
 void Device::trajectory_task(void* self) { static_cast<Device*>(self)->run_trajectory(); }
 void Device::comm_task(void* self) { static_cast<Device*>(self)->run_comm(); }
 
+// The error task (the paper's 150 us): integers only, so its thousands of
+// runs a second cost little more than the task table's own bookkeeping.
+// The tracking error it stands for is formed where it is consumed: the
+// controllers take reference - measured in the PD task, which samples the
+// encoders afresh (counts, quadrature flags, angles) at its own start. The
+// quadrature flag latches in the decoder (hal::EncoderInput), so reading it
+// once per PD period loses nothing.
+void Device::latch_counts() {
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) count_[i] = encoders_.count(static_cast<hal::Link>(i));
+}
+
 void Device::sample_encoders() {
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
     const hal::Link link = static_cast<hal::Link>(i);
-    const LinkCalibration& cal = options_.calibration[i];
     count_[i] = encoders_.count(link);
     quadrature_error_[i] = encoders_.quadrature_error(link);
-    measured_deg_[i] = cal.zero_offset_deg + static_cast<float>(count_[i]) / cal.counts_per_deg;
-    error_deg_[i] = executor_.reference_deg(i) - measured_deg_[i];
   }
+  update_angles();
+}
+
+float Device::angle_of(uint8_t i) const {
+  if (angles_valid_ && count_[i] == angle_count_[i]) return measured_deg_[i];
+  const LinkCalibration& cal = options_.calibration[i];
+  return cal.zero_offset_deg + static_cast<float>(count_[i]) / cal.counts_per_deg;
+}
+
+void Device::update_angles() {
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    if (angles_valid_ && count_[i] == angle_count_[i]) continue;
+    measured_deg_[i] = angle_of(i);
+    angle_count_[i] = count_[i];
+  }
+  angles_valid_ = true;
 }
 
 void Device::estimate_velocity(uint32_t now_us) {
@@ -148,9 +207,12 @@ void Device::estimate_velocity(uint32_t now_us) {
   const size_t oldest = (newest + kVelocitySamples - back) % kVelocitySamples;
   const uint32_t span_us = now_us - velocity_time_us_[oldest];
   if (span_us == 0) return;
-  const float span_s = static_cast<float>(span_us) * 1.0e-6f;
+  if (span_us != velocity_span_us_) {
+    velocity_span_us_ = span_us;
+    velocity_inv_span_s_ = 1.0f / (static_cast<float>(span_us) * 1.0e-6f);
+  }
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-    velocity_deg_s_[i] = (measured_deg_[i] - velocity_angle_[oldest][i]) / span_s;
+    velocity_deg_s_[i] = (measured_deg_[i] - velocity_angle_[oldest][i]) * velocity_inv_span_s_;
   }
 }
 
@@ -172,7 +234,7 @@ safety::SupervisorInput Device::supervisor_input(uint32_t now_us) const {
 }
 
 void Device::compute_duties(bool motors_allowed) {
-  const float dt_s = static_cast<float>(options_.pd_period_us) * 1.0e-6f;
+  const float dt_s = pd_period_s_;
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
     if (!motors_allowed) {
       duty_[i] = 0.0f;
@@ -217,7 +279,7 @@ void Device::run_pd() {
           controller_kind_ == control::ControllerKind::kRehap
               ? controllers_[i].rehap().feedforward_duty()
               : resistance_.model_duty(i, executor_.reference_velocity_deg_s(i));
-      if (resistance_.update(i, now, executor_.direction(i) != 0.0f, duty_[i], predicted,
+      if (resistance_.update(i, now, !control::is_zero(executor_.direction(i)), duty_[i], predicted,
                              executor_.reference_deg(i), measured_deg_[i],
                              executor_.reference_velocity_deg_s(i))) {
         mask = static_cast<uint8_t>(mask | (1u << i));

@@ -7,8 +7,10 @@
 //   // encoder interrupt (optional):     device.on_encoder_edge();
 //
 // What it does each poll(): runs the task table (device_options.hpp lists
-// the tasks), then kicks the watchdog only if every task met its deadline;
-// a missed deadline with the motors enabled is the task_overrun fault.
+// the tasks), then kicks the watchdog only after a clean PD period: the PD
+// task ran since the last kick, the clock moved on, and no task missed a
+// deadline since the last kick (a frozen clock or recurring misses starve
+// it); a missed deadline with the motors enabled is the task_overrun fault.
 //
 // From the host (device/PROTOCOL.md) it takes configure (the patient's
 // limits, controller, resistance sensitivity), unlock, segments into the
@@ -63,6 +65,15 @@ class Device final : private protocol::CommandSink {
   // false, keeping the defaults, for an invalid set.
   bool set_options(const DeviceOptions& options);
 
+  // Why the processor last reset, from the port; only before start()
+  // (default: power-on). Any cause but power-on leaves the joint angles
+  // unknown: unlock is refused until the host's set_position (FAULTS.md,
+  // "Position").
+  void set_reset_cause(hal::ResetCause cause);
+  // False after a non-power-on reset or any encoder fault, until a
+  // set_position; reported in identify, heartbeats and state reports.
+  bool position_valid() const { return supervisor_.position_valid(); }
+
   // Disables the motors, enters LOCKED and starts the task table.
   void start();
   // Runs every task that is due; call as often as possible.
@@ -82,7 +93,9 @@ class Device final : private protocol::CommandSink {
   size_t queue_credits() const { return queue_.credits(); }
   const MotionQueue& queue() const { return queue_; }
   const MotionExecutor& executor() const { return executor_; }
-  float measured_deg(hal::Link link) const { return measured_deg_[index(link)]; }
+  // The angle of the latest encoder sample (the error task's, or a fresher
+  // one taken by the PD task or a command).
+  float measured_deg(hal::Link link) const { return angle_of(index(link)); }
   float measured_velocity_deg_s(hal::Link link) const { return velocity_deg_s_[index(link)]; }
   float reference_deg(hal::Link link) const { return executor_.reference_deg(index(link)); }
   float duty(hal::Link link) const { return duty_[index(link)]; }
@@ -107,6 +120,7 @@ class Device final : private protocol::CommandSink {
     uint8_t rejected_type = 0;
     protocol::RejectReason reason = protocol::RejectReason::kMalformed;
     uint32_t detail = 0;
+    float was_deg[hal::kLinkCount] = {0.0f, 0.0f};  // position_set: the angles before
   };
 
   static uint8_t index(hal::Link link) { return static_cast<uint8_t>(link); }
@@ -116,7 +130,10 @@ class Device final : private protocol::CommandSink {
   static void pd_task(void* self);
   static void trajectory_task(void* self);
   static void comm_task(void* self);
+  void latch_counts();
   void sample_encoders();
+  void update_angles();
+  float angle_of(uint8_t link) const;
   void run_pd();
   void run_trajectory();
   void run_comm();
@@ -140,6 +157,8 @@ class Device final : private protocol::CommandSink {
   void handle(const protocol::ClearFault&);
   void handle(const protocol::Discomfort&);
   void handle(const protocol::Unlock&);
+  void handle(const protocol::SetPosition&);
+  void answer_identify(uint32_t session_nonce);
   template <class M> void handle(const M&);  // device -> host types: rejected
   void hold_job();
   void back_off(uint8_t link_mask);
@@ -181,11 +200,17 @@ class Device final : private protocol::CommandSink {
   safety::LinkLimits soft_[hal::kLinkCount];
   control::ControllerKind controller_kind_ = control::ControllerKind::kRehap;
 
-  // The latest sample of both links.
+  // The latest sample of both links. The error task only latches the
+  // counts (integers); measured_deg_ follows them through update_angles(),
+  // which converts a count only when it changed (the float divide is the
+  // costly part, and a still link's count does not change), so every
+  // reader sees the angle of the latest count, exactly as if converted at
+  // once.
   int32_t count_[hal::kLinkCount] = {0, 0};
   bool quadrature_error_[hal::kLinkCount] = {false, false};
   float measured_deg_[hal::kLinkCount] = {0.0f, 0.0f};
-  float error_deg_[hal::kLinkCount] = {0.0f, 0.0f};
+  int32_t angle_count_[hal::kLinkCount] = {0, 0};  // the count measured_deg_ is of
+  bool angles_valid_ = false;                      // measured_deg_ matches angle_count_
   float velocity_deg_s_[hal::kLinkCount] = {0.0f, 0.0f};
   float duty_[hal::kLinkCount] = {0.0f, 0.0f};
   float velocity_angle_[kVelocitySamples][hal::kLinkCount] = {};
@@ -194,6 +219,17 @@ class Device final : private protocol::CommandSink {
   size_t velocity_filled_ = 0;
   uint32_t last_pd_us_ = 0;
   bool pd_primed_ = false;
+  float pd_period_s_ = 0.0025f;  // options_.pd_period_us in seconds (start())
+  // The speed estimate's span and its reciprocal: the span is the same
+  // every period once the window is full, so the divide is done once.
+  uint32_t velocity_span_us_ = 0;
+  float velocity_inv_span_s_ = 0.0f;
+
+  // Watchdog: kicked only after a clean PD period (device.cpp, poll()).
+  uint32_t pd_runs_at_kick_ = 0;
+  uint32_t pd_runs_at_miss_ = 0;
+  uint32_t misses_seen_ = 0;
+  uint32_t last_kick_us_ = 0;
 
   // Job bookkeeping.
   uint32_t completed_seen_ = 0;

@@ -13,6 +13,17 @@ using safety::FaultCode;
 
 namespace {
 
+// Patient parameters the leg model is built for (M3): outside them the
+// feed-forward would command absurd gravity torques. 0 and 0 means "no
+// patient data" (the default leg model).
+constexpr float kPatientHeightMinM = 1.0f;
+constexpr float kPatientHeightMaxM = 2.2f;
+constexpr float kPatientWeightMinKg = 20.0f;
+constexpr float kPatientWeightMaxKg = 200.0f;
+constexpr uint32_t kDetailHeight = 1;
+constexpr uint32_t kDetailWeight = 2;
+constexpr uint32_t kDetailSensitivity = 3;
+
 uint8_t link_mask_of(const MotionExecutor& executor) {
   uint8_t mask = 0;
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
@@ -26,6 +37,13 @@ uint8_t link_mask_of(const MotionExecutor& executor) {
 void Device::on_command(const uint8_t* payload, size_t length, bool early) {
   const uint8_t type = protocol::payload_type(payload, length);
   if (early) {
+    // This session's identify_request again (its response was lost): answer
+    // it again, and nothing more (no hold, no new session).
+    protocol::IdentifyRequest again;
+    if (protocol::decode_payload(payload, length, again)) {
+      answer_identify(again.session_nonce);
+      return;
+    }
     // A stop command that overtook a lost frame: stop now; the in-order
     // copy arrives later and is harmless (stops are idempotent).
     protocol::dispatch(payload, length, [&](const auto& message) {
@@ -72,7 +90,14 @@ void Device::handle(const M&) {
   reject(RejectReason::kUnknownType);
 }
 
-void Device::handle(const protocol::IdentifyRequest&) {
+void Device::handle(const protocol::IdentifyRequest& m) {
+  answer_identify(m.session_nonce);
+  // A new session knows nothing of the job that was running: hold it, and
+  // let the host decide (resume or cancel). Never restart anything here.
+  if (machine_.state() == DeviceState::kRunning) hold_job();
+}
+
+void Device::answer_identify(uint32_t session_nonce) {
   protocol::IdentifyResponse r;
   r.protocol_hash = protocol::protocol_hash();
   r.boot_id = boot_id_;
@@ -82,10 +107,9 @@ void Device::handle(const protocol::IdentifyRequest&) {
   const char* v = options_.firmware_version != nullptr ? options_.firmware_version : "";
   std::strncpy(r.firmware_version, v, protocol::kFirmwareVersionBytes - 1);
   r.firmware_version[protocol::kFirmwareVersionBytes - 1] = '\0';
+  r.session_nonce = session_nonce;
+  r.position_valid = supervisor_.position_valid() ? 1u : 0u;
   link_.send(r);
-  // A new session knows nothing of the job that was running: hold it, and
-  // let the host decide (resume or cancel). Never restart anything here.
-  if (machine_.state() == DeviceState::kRunning) hold_job();
 }
 
 void Device::handle(const protocol::SetReportRate& m) {
@@ -117,14 +141,29 @@ void Device::handle(const protocol::Configure& m) {
   }
   const float s = m.resistance_sensitivity;
   if (!(s >= 0.0f && s <= 1.0f)) {
-    reject(RejectReason::kOutOfRange);
+    reject(RejectReason::kOutOfRange, kDetailSensitivity);
     return;
   }
+  const bool no_patient = m.patient_height_m == 0.0f && m.patient_weight_kg == 0.0f;
+  if (!no_patient) {
+    if (!(m.patient_height_m >= kPatientHeightMinM && m.patient_height_m <= kPatientHeightMaxM)) {
+      reject(RejectReason::kOutOfRange, kDetailHeight);
+      return;
+    }
+    if (!(m.patient_weight_kg >= kPatientWeightMinKg && m.patient_weight_kg <= kPatientWeightMaxKg)) {
+      reject(RejectReason::kOutOfRange, kDetailWeight);
+      return;
+    }
+  }
   if (machine_.state() == DeviceState::kIdle) {
-    // Holding the leg: the new range must contain where it is held, or the
-    // supervisor would trip on the next period.
+    // Holding the leg: the new range must contain where the leg is (the
+    // measured angle: the supervisor checks the measured one, and the
+    // reference may sit up to the following error away from it), or the
+    // supervisor would trip on the next period; and where it is held (the
+    // reference the next segment must start from). The PD task's latest
+    // sample (at most one period old) is the measured angle.
     for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-      if (!soft[i].contains(executor_.reference_deg(i))) {
+      if (!soft[i].contains(measured_deg_[i]) || !soft[i].contains(executor_.reference_deg(i))) {
         reject(RejectReason::kOutOfLimits, i);
         return;
       }
@@ -135,7 +174,7 @@ void Device::handle(const protocol::Configure& m) {
   controller_kind_ = m.controller == protocol::Controller::kPaper ? control::ControllerKind::kPaper
                                                                   : control::ControllerKind::kRehap;
   control::LegModel leg{};
-  if (m.patient_height_m > 0.0f && m.patient_weight_kg > 0.0f) {
+  if (!no_patient) {
     leg = control::LegModel::from_patient(m.patient_height_m, m.patient_weight_kg);
   }
   for (control::LinkControllers& c : controllers_) {
@@ -303,6 +342,13 @@ void Device::handle(const protocol::Unlock& m) {
     reject(RejectReason::kConfigCrcMismatch, config_crc_);
     return;
   }
+  if (!supervisor_.position_valid()) {
+    // A reset other than power-on, or an encoder fault: the angles the
+    // limits are checked against may be wrong. The host must re-reference
+    // (set_position, after the therapist confirms the pose).
+    reject(RejectReason::kPositionUnknown);
+    return;
+  }
   sample_encoders();
   if (machine_.unlock(configured_, inside_soft_limits()) != Refusal::kNone) {
     reject(RejectReason::kOutOfLimits, static_cast<uint32_t>(Refusal::kOutsideLimits));
@@ -314,6 +360,48 @@ void Device::handle(const protocol::Unlock& m) {
   for (control::LinkControllers& c : controllers_) c.active().reset();
   resistance_.reset();
   supervisor_.host_contact(clock_.now_us());
+}
+
+void Device::handle(const protocol::SetPosition& m) {
+  // Re-referencing moves every angle check: only with the motors off and
+  // nothing latched, and never onto a failing encoder.
+  if (machine_.state() != DeviceState::kLocked) {
+    reject(RejectReason::kWrongState, static_cast<uint32_t>(Refusal::kWrongState));
+    return;
+  }
+  const float target[hal::kLinkCount] = {m.femur_deg, m.tibia_deg};
+  sample_encoders();
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    if (!safety::hard_envelope(static_cast<hal::Link>(i)).contains(target[i])) {
+      reject(RejectReason::kOutOfLimits, i);
+      return;
+    }
+    if (quadrature_error_[i]) {
+      reject(RejectReason::kWrongState, static_cast<uint32_t>(Refusal::kCausePersists));
+      return;
+    }
+  }
+  PendingEvent e;
+  e.type = protocol::MessageType::kPositionSet;
+  e.femur_deg = target[0];
+  e.tibia_deg = target[1];
+  e.was_deg[0] = measured_deg_[0];
+  e.was_deg[1] = measured_deg_[1];
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    // angle = zero_offset + count / counts_per_deg: move the offset so the
+    // count read now is the confirmed angle.
+    LinkCalibration& cal = options_.calibration[i];
+    const float shift = target[i] - measured_deg_[i];
+    cal.zero_offset_deg = target[i] - static_cast<float>(count_[i]) / cal.counts_per_deg;
+    // The speed estimate's history moves with it: no phantom velocity.
+    for (size_t k = 0; k < kVelocitySamples; ++k) velocity_angle_[k][i] += shift;
+  }
+  angles_valid_ = false;  // a new calibration: convert afresh
+  sample_encoders();
+  executor_.hold_still(measured_deg_);
+  queue_.flush(measured_deg_);
+  supervisor_.position_referenced();
+  push_event(e);
 }
 
 }  // namespace rehap::device

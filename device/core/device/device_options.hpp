@@ -28,13 +28,25 @@ struct DeviceOptions {
   LinkCalibration calibration[hal::kLinkCount];
 
   // Task table (the paper's Table 6, comm far faster). The error task
-  // samples the encoders; the PD task runs trajectory, controllers,
+  // latches the encoder counts; the PD task runs trajectory, controllers,
   // resistance and safety checks and drives the motors; the trajectory task
   // sequences the job (next segment, end of run, cancel, hold reached); the
   // comm task reads the link, acts on commands and sends reports, events and
   // heartbeats. The "paper" controller runs its fuzzy step inside its PD
   // update on its own 10 ms grid, so no separate fuzzy task is needed.
-  uint32_t error_period_us = 150;
+  //
+  // The error task runs once per PD period by default, not at the paper's
+  // 150 us (Table 6; still selectable: error_period_us = kPaperErrorPeriodUs).
+  // Why: on the Due the quadrature decoders (TC0/TC2) count every edge in
+  // hardware, so nothing is lost between samples; the task's one consumer,
+  // the PD task, takes its own fresh sample at its start, and the comm task
+  // (commands, reports) and the e-stop paths latch the counts themselves
+  // when they run. At 150 us it is released
+  // 6,667 times a second, and the task table's bookkeeping for those
+  // releases alone costs ~1.3 M instructions a second, about 3 % of the
+  // 84 MHz CPU (bench/firmware_cycles/README.md), for no control benefit.
+  static constexpr uint32_t kPaperErrorPeriodUs = 150;
+  uint32_t error_period_us = 2500;
   uint32_t pd_period_us = 2500;
   uint32_t trajectory_period_us = 25000;
   uint32_t comm_period_us = 2000;

@@ -8,9 +8,14 @@ namespace rehap::device {
 using protocol::MessageType;
 
 void Device::run_comm() {
+  // Commands, events and reports see the angles of a sample taken now,
+  // whatever the error task's period (two integer reads).
+  latch_counts();
+  update_angles();
   link_.poll(*this);
-  // Any valid frame, in order or not, proves the host alive.
-  const uint32_t valid = link_.receiver_counters().valid_frames;
+  // Only host -> device frames delivered in order or as duplicates prove the
+  // host alive: not our own frames echoed back, not frames we dropped.
+  const uint32_t valid = link_.receiver_counters().host_frames;
   const uint32_t now = clock_.now_us();
   if (valid != last_valid_frames_) {
     last_valid_frames_ = valid;
@@ -113,6 +118,16 @@ bool Device::send_event(const PendingEvent& e) {
       m.detail = e.detail;
       return link_.send(m);
     }
+    case MessageType::kPositionSet: {
+      protocol::PositionSet m;
+      m.event_index = e.event_index;
+      m.device_time_us = e.time_us;
+      m.femur_deg = e.femur_deg;
+      m.tibia_deg = e.tibia_deg;
+      m.femur_was_deg = e.was_deg[0];
+      m.tibia_was_deg = e.was_deg[1];
+      return link_.send(m);
+    }
     default:
       return true;  // not an event: nothing to send
   }
@@ -147,6 +162,7 @@ void Device::send_report() {
   counters_.overruns = tasks_.total_misses();
   r.counters = counters_;
   link_.fill_counters(r.counters);
+  r.position_valid = supervisor_.position_valid() ? 1u : 0u;
   link_.send(r);
 }
 
@@ -155,6 +171,7 @@ void Device::send_heartbeat() {
   h.device_time_us = clock_.now_us();
   h.boot_id = boot_id_;
   h.state = machine_.state();
+  h.position_valid = supervisor_.position_valid() ? 1u : 0u;
   link_.send(h);
 }
 

@@ -1,6 +1,8 @@
 // The motion executor; see motion_executor.hpp.
 #include "device/motion_executor.hpp"
 
+#include "control/units.hpp"
+
 namespace rehap::device {
 
 using safety::abs_f;
@@ -18,7 +20,89 @@ control::Move move_of(const Segment& s, uint8_t link) {
   return control::Move{s.start_deg[link], s.end_deg[link], s.duration_s()};
 }
 
+// +1, -1, or 0 for a move shorter than kStillDeltaDeg.
+float direction_of(float from_deg, float to_deg) {
+  const float d = to_deg - from_deg;
+  return abs_f(d) > kStillDeltaDeg ? sign_f(d) : 0.0f;
+}
+
 }  // namespace
+
+void sample_link_pair(const float start_deg[hal::kLinkCount], const float end_deg[hal::kLinkCount],
+                      float duration_s, float inv_duration_s, float t_s,
+                      float position_deg[hal::kLinkCount], float velocity_deg_s[hal::kLinkCount]) {
+  using control::ge_f;
+  using control::is_positive;
+  if (!is_positive(duration_s) || ge_f(t_s, duration_s)) {
+    for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+      position_deg[i] = end_deg[i];
+      velocity_deg_s[i] = 0.0f;
+    }
+    return;
+  }
+  const float inv_duration = inv_duration_s;
+  const float s = t_s * inv_duration;
+  if (!is_positive(s)) {
+    for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+      position_deg[i] = start_deg[i];
+      velocity_deg_s[i] = 0.0f;
+    }
+    return;
+  }
+  const float u = 1.0f - s;
+  const float s2 = s * s;
+  const float s3 = s2 * s;
+  const float u2 = u * u;
+  const float u4 = u2 * u2;
+  const float inner = 1.0f + u * (5.0f + u * (15.0f + u * (35.0f + u * (70.0f + u * 126.0f))));
+  float shape = s3 * s2 * inner;
+  shape = control::min_f(shape, 1.0f);
+  const float rate = 1260.0f * (s3 * s) * (u4 * u);
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    const float delta = end_deg[i] - start_deg[i];
+    const float delta_per_s = delta * inv_duration;
+    position_deg[i] = delta * shape + start_deg[i];
+    velocity_deg_s[i] = delta_per_s * rate;
+  }
+}
+
+void sample_link_pair(const float start_deg[hal::kLinkCount], const float end_deg[hal::kLinkCount],
+                      float duration_s, float t_s, float position_deg[hal::kLinkCount],
+                      float velocity_deg_s[hal::kLinkCount]) {
+  using control::ge_f;
+  using control::is_positive;
+  if (!is_positive(duration_s) || ge_f(t_s, duration_s)) {
+    for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+      position_deg[i] = end_deg[i];
+      velocity_deg_s[i] = 0.0f;
+    }
+    return;
+  }
+  const float inv_duration = 1.0f / duration_s;
+  const float s = t_s * inv_duration;
+  if (!is_positive(s)) {
+    for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+      position_deg[i] = start_deg[i];
+      velocity_deg_s[i] = 0.0f;
+    }
+    return;
+  }
+  const float u = 1.0f - s;
+  const float s2 = s * s;
+  const float s3 = s2 * s;
+  const float u2 = u * u;
+  const float u4 = u2 * u2;
+  const float inner = 1.0f + u * (5.0f + u * (15.0f + u * (35.0f + u * (70.0f + u * 126.0f))));
+  float shape = s3 * s2 * inner;
+  shape = control::min_f(shape, 1.0f);
+  const float rate = 1260.0f * (s3 * s) * (u4 * u);
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    const float delta = end_deg[i] - start_deg[i];
+    const float delta_per_s = delta * inv_duration;
+    position_deg[i] = delta * shape + start_deg[i];
+    velocity_deg_s[i] = delta_per_s * rate;
+  }
+}
 
 void MotionExecutor::set_limits(const safety::LinkLimits soft[hal::kLinkCount]) {
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) soft_[i] = soft[i];
@@ -43,6 +127,7 @@ void MotionExecutor::hold_still(const float hold_deg[hal::kLinkCount]) {
 bool MotionExecutor::start(MotionQueue& queue) {
   if (mode_ != Mode::kStill || has_segment_) return false;
   if (!queue.pop(&segment_)) return false;
+  segment_changed();
   has_segment_ = true;
   off_path_ = false;
   tau_us_ = 0;
@@ -98,15 +183,17 @@ bool MotionExecutor::request_resume() {
   return true;
 }
 
+void MotionExecutor::segment_changed() {
+  segment_duration_s_ = segment_.duration_s();
+  segment_inv_duration_s_ = 1.0f / segment_duration_s_;
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
+    segment_direction_[i] = direction_of(segment_.start_deg[i], segment_.end_deg[i]);
+  }
+}
+
 float MotionExecutor::direction(uint8_t link) const {
-  if (mode_ == Mode::kDetour) {
-    const float d = detour_[link].end_deg - detour_[link].start_deg;
-    return abs_f(d) > kStillDeltaDeg ? sign_f(d) : 0.0f;
-  }
-  if (mode_ == Mode::kOnPath && has_segment_) {
-    const float d = segment_.end_deg[link] - segment_.start_deg[link];
-    return abs_f(d) > kStillDeltaDeg ? sign_f(d) : 0.0f;
-  }
+  if (mode_ == Mode::kDetour) return detour_direction_[link];
+  if (mode_ == Mode::kOnPath && has_segment_) return segment_direction_[link];
   return 0.0f;
 }
 
@@ -165,9 +252,11 @@ void MotionExecutor::begin_detour(const float from_deg[hal::kLinkCount],
   }
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
     detour_[i] = control::Move{from_deg[i], to_deg[i], duration};
+    detour_direction_[i] = direction_of(from_deg[i], to_deg[i]);
     reference_deg_[i] = from_deg[i];
     reference_velocity_deg_s_[i] = 0.0f;
   }
+  detour_inv_duration_s_ = 1.0f / duration;
   detour_t_s_ = 0.0f;
   mode_ = Mode::kDetour;
 }
@@ -178,11 +267,12 @@ float MotionExecutor::path_position(uint8_t link) const {
 
 void MotionExecutor::update_path_reference() {
   const float tau_s = static_cast<float>(tau_us_) * 1.0e-6f;
-  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-    const control::Move m = move_of(segment_, i);
-    reference_deg_[i] = m.position_deg(tau_s);
-    reference_velocity_deg_s_[i] = m.velocity_deg_s(tau_s) * lambda_;
-  }
+  // Both links in one evaluation, the same values as Move::position_deg()
+  // and velocity_deg_s() (see sample_link_pair).
+  float velocity[hal::kLinkCount];
+  sample_link_pair(segment_.start_deg, segment_.end_deg, segment_duration_s_, segment_inv_duration_s_, tau_s,
+                   reference_deg_, velocity);
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) reference_velocity_deg_s_[i] = velocity[i] * lambda_;
 }
 
 uint32_t MotionExecutor::segment_elapsed_ms() const {
@@ -228,10 +318,11 @@ void MotionExecutor::step(uint32_t dt_us, MotionQueue& queue) {
         }
         return;
       }
-      for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-        reference_deg_[i] = detour_[i].position_deg(detour_t_s_);
-        reference_velocity_deg_s_[i] = detour_[i].velocity_deg_s(detour_t_s_);
-      }
+      // begin_detour() gives both links one duration: one evaluation.
+      const float start[hal::kLinkCount] = {detour_[0].start_deg, detour_[1].start_deg};
+      const float end[hal::kLinkCount] = {detour_[0].end_deg, detour_[1].end_deg};
+      sample_link_pair(start, end, duration, detour_inv_duration_s_, detour_t_s_, reference_deg_,
+                       reference_velocity_deg_s_);
       return;
     }
 
@@ -248,17 +339,27 @@ void MotionExecutor::step(uint32_t dt_us, MotionQueue& queue) {
         }
       }
       // Trapezoidal rule on the clock rate; exact (integer) when lambda = 1.
-      const float advance_us =
-          0.5f * (lambda_before + lambda_) * static_cast<float>(dt_us) + tau_frac_us_;
-      const uint32_t whole = advance_us > 0.0f ? static_cast<uint32_t>(advance_us) : 0u;
-      tau_frac_us_ = advance_us - static_cast<float>(whole);
-      tau_us_ += whole;
+      // That case (a job running as planned: every period but the ramps)
+      // is done in integers, with the same result as the float expression
+      // (0.5 (1 + 1) dt + 0 = dt exactly, no fraction left).
+      constexpr uint32_t kOneBits = 0x3f800000u;  // 1.0f
+      if (control::bits_of(lambda_before) == kOneBits && control::bits_of(lambda_) == kOneBits &&
+          control::is_zero(tau_frac_us_)) {
+        tau_us_ += dt_us;
+      } else {
+        const float advance_us =
+            0.5f * (lambda_before + lambda_) * static_cast<float>(dt_us) + tau_frac_us_;
+        const uint32_t whole = advance_us > 0.0f ? static_cast<uint32_t>(advance_us) : 0u;
+        tau_frac_us_ = advance_us - static_cast<float>(whole);
+        tau_us_ += whole;
+      }
       while (has_segment_ && tau_us_ >= segment_.duration_ms * 1000u) {
         const uint32_t carry_us = tau_us_ - segment_.duration_ms * 1000u;
         ++segments_completed_;
         last_completed_id_ = segment_.id;
         for (uint8_t i = 0; i < hal::kLinkCount; ++i) hold_deg_[i] = segment_.end_deg[i];
         if (queue.pop(&segment_)) {
+          segment_changed();
           tau_us_ = carry_us;
         } else {
           has_segment_ = false;

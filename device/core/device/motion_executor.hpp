@@ -33,6 +33,29 @@
 
 namespace rehap::device {
 
+// Move::sample() (control/trajectory.hpp) for the two links of one motion
+// at once. Both links of a segment (or of a detour) share its duration, so
+// s, its powers and the shape are the same for both: they are computed
+// once, and only the three operations that use a link's own delta are done
+// per link, the same operations in the same order as Move::sample, so the
+// results are the same floats (bench/firmware_cycles checks them against
+// Move::sample bit for bit). Position and velocity only.
+// inv_duration_s must be 1.0f / duration_s (computed once per motion).
+void sample_link_pair(const float start_deg[hal::kLinkCount], const float end_deg[hal::kLinkCount],
+                      float duration_s, float inv_duration_s, float t_s,
+                      float position_deg[hal::kLinkCount], float velocity_deg_s[hal::kLinkCount]);
+
+// Move::sample() (control/trajectory.hpp) for the two links of one motion
+// at once. Both links of a segment (or of a detour) share its duration, so
+// s, its powers and the shape are the same for both: they are computed
+// once, and only the three operations that use a link's own delta are done
+// per link, the same operations in the same order as Move::sample, so the
+// results are the same floats (bench/firmware_cycles checks them against
+// Move::sample bit for bit). Position and velocity only.
+void sample_link_pair(const float start_deg[hal::kLinkCount], const float end_deg[hal::kLinkCount],
+                      float duration_s, float t_s, float position_deg[hal::kLinkCount],
+                      float velocity_deg_s[hal::kLinkCount]);
+
 struct MotionTiming {
   // Hold and resume ramps of the path clock, from full speed.
   float hold_ramp_s = 0.5f;
@@ -102,6 +125,7 @@ class MotionExecutor {
   void begin_detour(const float from_deg[hal::kLinkCount], const float to_deg[hal::kLinkCount]);
   void update_path_reference();
   float path_position(uint8_t link) const;
+  void segment_changed();
 
   MotionTiming timing_;
   safety::LinkLimits soft_[hal::kLinkCount];
@@ -130,6 +154,14 @@ class MotionExecutor {
   float reference_deg_[hal::kLinkCount] = {0.0f, 0.0f};
   float reference_velocity_deg_s_[hal::kLinkCount] = {0.0f, 0.0f};
   float last_direction_[hal::kLinkCount] = {0.0f, 0.0f};
+  // direction() of the current segment and detour, computed when each is
+  // set (the PD task asks for it every period).
+  float segment_direction_[hal::kLinkCount] = {0.0f, 0.0f};
+  float detour_direction_[hal::kLinkCount] = {0.0f, 0.0f};
+  // The segment's and the detour's duration and its reciprocal.
+  float segment_duration_s_ = 0.0f;
+  float segment_inv_duration_s_ = 0.0f;
+  float detour_inv_duration_s_ = 0.0f;
 
   uint32_t segments_completed_ = 0;
   uint32_t last_completed_id_ = 0;

@@ -1,6 +1,7 @@
 // Patient resistance detector; see resistance.hpp.
 #include "device/resistance.hpp"
 
+#include "control/units.hpp"
 #include "safety/limits.hpp"
 
 namespace rehap::device {
@@ -62,30 +63,41 @@ bool ResistanceDetector::update(uint8_t link, uint32_t now_us, bool moving, floa
                                 float predicted_duty, float reference_deg, float measured_deg,
                                 float reference_velocity_deg_s) {
   if (link >= hal::kLinkCount) return false;
-  const float speed = abs_f(reference_velocity_deg_s);
+  // Runs for both links every PD period: the comparisons are done on the
+  // float bits (control/units.hpp: ~5 instructions instead of a ~30
+  // instruction libgcc call). Every threshold is positive and finite
+  // (ResistanceConfig::valid) and the absolute values are never -0, so each
+  // comparison gives exactly the IEEE answer, false for NaN included.
+  using control::abs_f;
+  using control::ge_f;
+  using control::gt_f;
   if (!config_.enabled || !moving) {
     active_[link] = false;
     still_active_[link] = false;
     return false;
   }
+  const float speed = abs_f(reference_velocity_deg_s);
   const LinkResistance& c = config_.link[link];
-  const float excess = abs_f(duty) - abs_f(predicted_duty);
-  const float lag = (reference_deg - measured_deg) * sign_f(reference_velocity_deg_s);
+  const float duty_abs = abs_f(duty);
+  const float predicted_abs = abs_f(predicted_duty);
+  const float excess = duty_abs - predicted_abs;
+  const float lag = (reference_deg - measured_deg) * control::sign_f(reference_velocity_deg_s);
 
   // Stopped: judged over the whole window, not per sample, so it also
   // works at CPM speeds where the reference moves a count every few periods.
-  if (!still_active_[link] || abs_f(measured_deg - still_measured_deg_[link]) > config_.still_deg) {
+  if (!still_active_[link] || gt_f(abs_f(measured_deg - still_measured_deg_[link]), config_.still_deg)) {
     still_active_[link] = true;
     still_since_us_[link] = now_us;
     still_measured_deg_[link] = measured_deg;
     still_reference_deg_[link] = reference_deg;
   } else if ((now_us - still_since_us_[link]) / 1000u >= config_.stopped_ms &&
-             abs_f(reference_deg - still_reference_deg_[link]) > 2.0f * config_.still_deg &&
-             abs_f(duty) >= abs_f(predicted_duty) && duty * reference_velocity_deg_s > 0.0f) {
+             gt_f(abs_f(reference_deg - still_reference_deg_[link]), 2.0f * config_.still_deg) &&
+             ge_f(duty_abs, predicted_abs) && control::is_positive(duty * reference_velocity_deg_s)) {
     return trip(link, excess, lag, Signal::kStopped);
   }
 
-  const bool resisting = speed >= config_.min_speed_deg_s && (excess > c.duty_excess || lag > c.lag_deg);
+  const bool resisting =
+      ge_f(speed, config_.min_speed_deg_s) && (gt_f(excess, c.duty_excess) || gt_f(lag, c.lag_deg));
   if (!resisting) {
     active_[link] = false;
     return false;
@@ -95,7 +107,7 @@ bool ResistanceDetector::update(uint8_t link, uint32_t now_us, bool moving, floa
     since_us_[link] = now_us;
   }
   if ((now_us - since_us_[link]) / 1000u < config_.debounce_ms) return false;
-  return trip(link, excess, lag, excess > c.duty_excess ? Signal::kEffort : Signal::kLag);
+  return trip(link, excess, lag, gt_f(excess, c.duty_excess) ? Signal::kEffort : Signal::kLag);
 }
 
 }  // namespace rehap::device

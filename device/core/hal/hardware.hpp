@@ -50,6 +50,21 @@ class ByteLink {
   virtual size_t write(const uint8_t* data, size_t length) = 0;
 };
 
+// Why the processor last came out of reset, as the port reads it (Due:
+// RSTC->RSTC_SR RSTTYP). The encoders are incremental and count from 0 at
+// reset: only after a power-on (the machine powered up at its parking pose)
+// are the joint angles known; after any other reset the links may be
+// anywhere, and unlock is refused until the host re-references them
+// (set_position). FAULTS.md, "Position".
+enum class ResetCause : uint8_t {
+  kPowerOn = 0,   // general (power-on) reset, or backup reset
+  kWatchdog = 1,
+  kSoftware = 2,
+  kUser = 3,      // NRST pin
+  kUnknown = 4,
+};
+constexpr bool position_known_after(ResetCause cause) { return cause == ResetCause::kPowerOn; }
+
 // The hardware watchdog: kicked only when every task met its deadline.
 class Watchdog {
  public:

@@ -21,7 +21,10 @@ size_t DeviceLink::poll(CommandSink& sink, size_t max_bytes) {
         const ReceiveDecision decision = receiver_.on_frame(frame);
         // Ack before acting: the host's timer should not wait on our work.
         reply(decision);
-        if (decision.verdict == Verdict::kDeliver || decision.act_on_stop) {
+        // Early (not in order): a stop to act on now, or this session's
+        // identify_request resent, to be answered again and nothing more.
+        if (decision.verdict == Verdict::kDeliver || decision.act_on_stop ||
+            decision.repeat_identify) {
           sink.on_command(frame.payload, frame.payload_length, decision.verdict != Verdict::kDeliver);
           ++delivered;
         }

@@ -24,7 +24,9 @@ class CommandSink {
   // A host -> device payload, not yet decoded (use dispatch()). `early` is
   // false for a frame delivered in order. It is true for a stop command
   // that arrived out of order: act on the stop now, and expect the same
-  // command again in order later. A payload that does not decode should be
+  // command again in order later. It is also true for a duplicate of the
+  // session's identify_request (same session_nonce): answer it again, and
+  // do nothing else (PROTOCOL.md §5.2). A payload that does not decode should be
   // answered with CommandRejected (kUnknownType / kMalformed) when in order.
   virtual void on_command(const uint8_t* payload, size_t length, bool early) = 0;
 };

@@ -38,6 +38,7 @@ enum class MessageType : uint8_t {
   kClearFault = 0x14,
   kDiscomfort = 0x15,
   kUnlock = 0x16,
+  kSetPosition = 0x17,
   // device -> host, never resent
   kAck = 0x80,
   kNak = 0x81,
@@ -50,14 +51,18 @@ enum class MessageType : uint8_t {
   kSegmentCompleted = 0xA2,
   kHoldReached = 0xA3,
   kCommandRejected = 0xA4,
+  kPositionSet = 0xA5,
 };
 
 constexpr bool is_device_to_host(uint8_t type) { return (type & 0x80u) != 0; }
 constexpr bool is_realtime_command(uint8_t type) { return type >= 0x10u && type <= 0x1Fu; }
-// Commands that only ever take motion away. The device acts on these even
-// when they arrive out of order (a frame before them was lost), because
-// waiting one retransmission to stop is the wrong trade; they are then
-// acted on again, harmlessly, when they arrive in order (PROTOCOL.md §5.4).
+// Stop commands: they never start a job or release the motors. estop and
+// hold only take motion away; discomfort reverses it (a back-off of up to
+// 5 deg) and then holds. The device acts on these even when they arrive
+// out of order (a frame before them was lost), because waiting one
+// retransmission to stop is the wrong trade; acted on again in order they
+// change nothing more (a second discomfort finds the back-off under way or
+// done; PROTOCOL.md §5.4).
 constexpr bool is_stop_command(uint8_t type) {
   return type == static_cast<uint8_t>(MessageType::kEstop) ||
          type == static_cast<uint8_t>(MessageType::kHold) ||
@@ -87,7 +92,8 @@ enum class RejectReason : uint8_t {
   kQueueFull = 5,          // no credits left
   kConfigCrcMismatch = 6,  // configure's crc wrong, or unlock names another config
   kFaultMismatch = 7,      // clear_fault names a fault that is not the latched one
-  kOutOfRange = 8,         // a number the device cannot honour (report rate)
+  kOutOfRange = 8,         // a number the device cannot honour (report rate, patient)
+  kPositionUnknown = 9,    // unlock refused: the joint angles are not known (set_position)
 };
 
 template <> constexpr bool wire_enum_valid(Controller v) { return static_cast<uint8_t>(v) <= 1u; }
@@ -95,7 +101,7 @@ template <> constexpr bool wire_enum_valid(NakReason v) {
   return static_cast<uint8_t>(v) >= 1u && static_cast<uint8_t>(v) <= 2u;
 }
 template <> constexpr bool wire_enum_valid(RejectReason v) {
-  return static_cast<uint8_t>(v) >= 1u && static_cast<uint8_t>(v) <= 8u;
+  return static_cast<uint8_t>(v) >= 1u && static_cast<uint8_t>(v) <= 9u;
 }
 template <> constexpr bool wire_enum_valid(DeviceState v) { return static_cast<uint8_t>(v) <= 5u; }
 
@@ -114,9 +120,19 @@ constexpr size_t kFirmwareVersionBytes = 32;
 // ---------------------------------------------------------------------------
 // Host -> device
 
-// Opens (or re-opens) a session. Accepted whatever its seq: the device then
-// expects seq + 1 (PROTOCOL.md §5.2). Answered by IdentifyResponse.
-REHAP_EMPTY_MESSAGE(IdentifyRequest, MessageType::kIdentifyRequest, "identify_request");
+// Opens (or re-opens) a session. With a new session_nonce it is accepted
+// whatever its seq: the device then expects seq + 1 (PROTOCOL.md §5.2). The
+// same nonce again (a retransmission, a stale copy) is answered again but
+// never rewinds the sequence. Answered by IdentifyResponse, which echoes the
+// nonce. The host picks the nonce at random per session.
+struct IdentifyRequest {
+  static constexpr MessageType kType = MessageType::kIdentifyRequest;
+  static constexpr const char* kName = "identify_request";
+  uint32_t session_nonce = 0;
+  template <class S, class V> static constexpr void fields(S& s, V& v) {
+    v("session_nonce", s.session_nonce);
+  }
+};
 
 // Sent by the host whenever it has sent nothing for kHeartbeatPeriodMs; the
 // device holds, then faults, when the host falls silent.
@@ -200,7 +216,8 @@ REHAP_EMPTY_MESSAGE(Estop, MessageType::kEstop, "estop");     // motors off now,
 REHAP_EMPTY_MESSAGE(Hold, MessageType::kHold, "hold");        // decelerate and hold, HELD
 REHAP_EMPTY_MESSAGE(Resume, MessageType::kResume, "resume");  // HELD -> RUNNING
 REHAP_EMPTY_MESSAGE(Cancel, MessageType::kCancel, "cancel");  // drop the queue, stop, IDLE
-// The patient's "stop, it hurts": a hold the device records as such.
+// The patient's "stop, it hurts": during a job the device backs the leg off
+// (up to 5 deg along the path) and then holds, as for felt resistance.
 REHAP_EMPTY_MESSAGE(Discomfort, MessageType::kDiscomfort, "discomfort");
 
 // Clears the latched fault, but only the one the host has seen: a fault
@@ -222,6 +239,21 @@ struct Unlock {
   uint32_t config_crc = 0;
   template <class S, class V> static constexpr void fields(S& s, V& v) {
     v("config_crc", s.config_crc);
+  }
+};
+
+// Re-references the joint angles: the therapist has confirmed the leg's
+// pose, and these are the angles the links are at now. Only in LOCKED; the
+// one way to make a lost position valid again (FAULTS.md, "Position").
+// Answered by the position_set event.
+struct SetPosition {
+  static constexpr MessageType kType = MessageType::kSetPosition;
+  static constexpr const char* kName = "set_position";
+  float femur_deg = 0.0f;
+  float tibia_deg = 0.0f;
+  template <class S, class V> static constexpr void fields(S& s, V& v) {
+    v("femur_deg", s.femur_deg);
+    v("tibia_deg", s.tibia_deg);
   }
 };
 
@@ -248,6 +280,8 @@ struct IdentifyResponse {
   uint8_t max_frame_bytes = 0;
   uint8_t window_frames = 0;
   char firmware_version[kFirmwareVersionBytes] = {};
+  uint32_t session_nonce = 0;  // the identify_request's, echoed
+  uint8_t position_valid = 0;  // 1: joint angles known; 0: unlock refused until set_position
   template <class S, class V> static constexpr void fields(S& s, V& v) {
     v("protocol_hash", s.protocol_hash);
     v("boot_id", s.boot_id);
@@ -255,6 +289,8 @@ struct IdentifyResponse {
     v("max_frame_bytes", s.max_frame_bytes);
     v("window_frames", s.window_frames);
     v("firmware_version", s.firmware_version);
+    v("session_nonce", s.session_nonce);
+    v("position_valid", s.position_valid);
   }
 };
 
@@ -266,10 +302,12 @@ struct DeviceHeartbeat {
   uint32_t device_time_us = 0;
   uint32_t boot_id = 0;
   DeviceState state = DeviceState::kBoot;
+  uint8_t position_valid = 0;  // as in identify_response
   template <class S, class V> static constexpr void fields(S& s, V& v) {
     v("device_time_us", s.device_time_us);
     v("boot_id", s.boot_id);
     v("state", s.state);
+    v("position_valid", s.position_valid);
   }
 };
 
@@ -307,6 +345,7 @@ struct StateReport {
   LinkReport femur;
   LinkReport tibia;
   StickyCounters counters;
+  uint8_t position_valid = 0;   // as in identify_response
   template <class S, class V> static constexpr void fields(S& s, V& v) {
     v("device_time_us", s.device_time_us);
     v("state", s.state);
@@ -332,6 +371,7 @@ struct StateReport {
     v("events_emitted", s.counters.events_emitted);
     v("commands_rejected", s.counters.commands_rejected);
     v("last_completed_segment_id", s.counters.last_completed_segment_id);
+    v("position_valid", s.position_valid);
   }
 };
 
@@ -419,6 +459,26 @@ struct CommandRejected {
   }
 };
 
+// A set_position took effect: the angles before (as the device believed
+// them) and after. position_valid is 1 from here on.
+struct PositionSet {
+  static constexpr MessageType kType = MessageType::kPositionSet;
+  static constexpr const char* kName = "position_set";
+  uint32_t event_index = 0;
+  uint32_t device_time_us = 0;
+  float femur_deg = 0.0f;
+  float tibia_deg = 0.0f;
+  float femur_was_deg = 0.0f;
+  float tibia_was_deg = 0.0f;
+  template <class S, class V> static constexpr void fields(S& s, V& v) {
+    REHAP_EVENT_HEADER(s, v);
+    v("femur_deg", s.femur_deg);
+    v("tibia_deg", s.tibia_deg);
+    v("femur_was_deg", s.femur_was_deg);
+    v("tibia_was_deg", s.tibia_was_deg);
+  }
+};
+
 #undef REHAP_EVENT_HEADER
 #undef REHAP_EMPTY_MESSAGE
 
@@ -429,15 +489,15 @@ template <class... M>
 struct MessageList {};
 using AllMessages =
     MessageList<IdentifyRequest, HostHeartbeat, SetReportRate, Configure, QueueSegment, Estop, Hold,
-                Resume, Cancel, ClearFault, Discomfort, Unlock, Ack, Nak, IdentifyResponse,
-                DeviceHeartbeat, StateReport, FaultRaised, ResistanceDetected, SegmentCompleted,
-                HoldReached, CommandRejected>;
-constexpr size_t kMessageCount = 22;
+                Resume, Cancel, ClearFault, Discomfort, Unlock, SetPosition, Ack, Nak,
+                IdentifyResponse, DeviceHeartbeat, StateReport, FaultRaised, ResistanceDetected,
+                SegmentCompleted, HoldReached, CommandRejected, PositionSet>;
+constexpr size_t kMessageCount = 24;
 
 // The host -> device subset: what a device should accept as a command.
 using HostToDeviceMessages =
     MessageList<IdentifyRequest, HostHeartbeat, SetReportRate, Configure, QueueSegment, Estop, Hold,
-                Resume, Cancel, ClearFault, Discomfort, Unlock>;
+                Resume, Cancel, ClearFault, Discomfort, Unlock, SetPosition>;
 
 // Calls f(static_cast<M*>(nullptr)) for every message type M, in order.
 template <class F, class... M>

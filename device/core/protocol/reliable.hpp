@@ -7,7 +7,11 @@
 //   seq behind expected      duplicate (our Ack was lost): drop, Ack again
 //   seq ahead of expected    a frame was lost: drop, Nak(out_of_order)
 //   frame failed CRC etc.    Nak(bad_frame)
-//   identify_request         deliver whatever its seq; expected = seq + 1
+//   identify_request, new session_nonce
+//                            deliver whatever its seq; expected = seq + 1
+//   identify_request, the session's nonce again
+//                            no rewind: the seq rules above; a duplicate is
+//                            also answered again (repeat_identify)
 //
 // "Behind" and "ahead" split the 256 seq values in half around `expected`;
 // with at most kWindowFrames (8) frames in flight that is never ambiguous.
@@ -21,7 +25,10 @@
 // message_types.hpp and PROTOCOL.md §5.4.
 //
 // The receiver keeps no clock: host-silence supervision (hold after 300 ms,
-// fault after 1 s) belongs to core/safety, which watches valid_frames().
+// fault after 1 s) belongs to core/safety, which watches host_frames: only
+// host -> device types (< 0x80) delivered in order or as duplicates prove
+// the host alive; the device's own frames echoed back (tty echo, loopback)
+// and frames we dropped as out of order do not.
 #pragma once
 
 #include <cstddef>
@@ -56,6 +63,7 @@ struct ReceiveDecision {
   NakReason nak_reason = NakReason::kBadFrame;  // meaningful when reply == kNak
   bool act_on_stop = false;      // out-of-order stop command: act on it now
   bool session_restart = false;  // identify_request reset the sequence
+  bool repeat_identify = false;  // a duplicate identify_request of this session: answer it again
 };
 
 struct ReceiverCounters {
@@ -67,6 +75,7 @@ struct ReceiverCounters {
   uint32_t acks_sent = 0;        // decisions with reply kAck
   uint32_t naks_sent = 0;        // decisions with reply kNak
   uint32_t session_restarts = 0;
+  uint32_t host_frames = 0;      // host -> device types delivered or duplicate: host contact
 };
 
 class ReliableReceiver {
@@ -81,7 +90,7 @@ class ReliableReceiver {
   uint8_t next_expected_seq() const { return expected_; }
   const ReceiverCounters& counters() const { return counters_; }
 
-  // As at boot: expect seq 0, no Nak outstanding, counters kept.
+  // As at boot: expect seq 0, no Nak outstanding, no session, counters kept.
   void reset();
 
  private:
@@ -89,6 +98,8 @@ class ReliableReceiver {
 
   uint8_t expected_ = 0;
   bool nak_outstanding_ = false;
+  bool have_session_ = false;
+  uint32_t session_nonce_ = 0;
   ReceiverCounters counters_;
 };
 

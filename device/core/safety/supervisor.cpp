@@ -7,6 +7,11 @@ namespace {
 
 bool positive(float x) { return is_finite(x) && x > 0.0f; }
 
+// a - b of two raw counts without signed overflow (a wild count is exactly
+// what the encoder checks exist for).
+int64_t count_step(int32_t a, int32_t b) { return static_cast<int64_t>(a) - static_cast<int64_t>(b); }
+int64_t abs_i64(int64_t x) { return x < 0 ? -x : x; }
+
 // Microseconds to whole milliseconds, as the thresholds are stated.
 uint32_t elapsed_ms(uint32_t now_us, uint32_t since_us) { return (now_us - since_us) / 1000u; }
 
@@ -16,7 +21,8 @@ bool SafetyConfig::valid() const {
   return is_finite(hard_envelope_margin_deg) && hard_envelope_margin_deg >= 0.0f &&
          is_finite(soft_limit_margin_deg) && soft_limit_margin_deg >= 0.0f &&
          is_finite(overspeed_factor) && overspeed_factor >= 1.0f && overspeed_time_ms > 0 &&
-         positive(following_min_deg) && positive(following_deg_at_vmax) &&
+         positive(following_min_deg) && following_min_deg > kResistanceLagMaxDeg &&
+         positive(following_deg_at_vmax) &&
          following_time_ms > 0 && positive(stall_duty) && stall_duty <= 1.0f &&
          stall_time_ms > 0 && stall_counts >= 0 && positive(runaway_duty) &&
          runaway_duty <= 1.0f && positive(runaway_speed_deg_s) && runaway_time_ms > 0 &&
@@ -88,13 +94,15 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
   // Encoders: always, motors on or off. A position we cannot trust makes
   // every other check meaningless.
   if (s.quadrature_error) {
+    position_valid_ = false;
     r.code = FaultCode::kEncoderQuadrature;
     return r;
   }
   if (m.have_count) {
-    const float step = abs_f(static_cast<float>(s.count - m.last_count));
+    const float step = static_cast<float>(abs_i64(count_step(s.count, m.last_count)));
     if (step > jump_threshold_counts_[i]) {
       m.last_count = s.count;
+      position_valid_ = false;
       r.code = FaultCode::kEncoderJump;
       r.value = step;
       return r;
@@ -151,8 +159,8 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
   // stall_counts since it began, so slow but real motion never trips.
   const bool pushing = abs_f(s.duty) >= config_.stall_duty;
   if (pushing && m.stall.active) {
-    const int32_t moved = s.count - m.stall_anchor_count;
-    if (moved > config_.stall_counts || -moved > config_.stall_counts) {
+    const int64_t moved = abs_i64(count_step(s.count, m.stall_anchor_count));
+    if (moved > static_cast<int64_t>(config_.stall_counts)) {
       m.stall.active = false;  // restart the window here
     }
   }

@@ -50,16 +50,24 @@ struct SafetyConfig {
   float runaway_duty = 0.25f;
   float runaway_speed_deg_s = 3.0f;
   uint32_t runaway_time_ms = 100;
-  // Encoder jump: a count step no link can make in one PD period.
+  // Encoder jump: a count step no link can make in one PD period. Steps are
+  // computed in 64 bits: a wrap of the 32-bit count is a jump too (the
+  // angle is computed from the count as it is).
   int32_t encoder_jump_counts = 3;
   float encoder_jump_speed_deg_s = 120.0f;
   // Host silence while the motors are enabled: hold, then fault.
   uint32_t host_hold_ms = 300;
   uint32_t host_fault_ms = 1000;
 
-  // Every threshold positive and finite, hold before fault, margins >= 0.
+  // Every threshold positive and finite, hold before fault, margins >= 0,
+  // and following_min_deg above the largest resistance lag threshold
+  // (kResistanceLagMaxDeg), so resistance backs off before a fault cuts.
   bool valid() const;
 };
+
+// The largest lag threshold the resistance detector uses: at the most
+// relaxed sensitivity, ResistanceConfig::at_sensitivity gives 3.5 - 2 s deg.
+constexpr float kResistanceLagMaxDeg = 3.5f;
 
 // One link as the PD task saw it this period.
 struct LinkSample {
@@ -109,7 +117,17 @@ class Supervisor {
   // Clears the latch unless the cause persists; returns whether it did.
   bool clear(const SupervisorInput& input);
 
-  // Any valid frame from the host proves it is alive.
+  // Position validity (FAULTS.md, "Position"). True from construction (a
+  // power-on: the links are at the parking pose); false once the port
+  // reports another reset cause (invalidate_position) and from the first
+  // encoder fault on (quadrature, jump), found in check() whatever is
+  // latched. clear() never restores it: only position_referenced(), the
+  // host's set_position after the therapist confirmed the pose.
+  bool position_valid() const { return position_valid_; }
+  void invalidate_position() { position_valid_ = false; }
+  void position_referenced() { position_valid_ = true; }
+
+  // A frame from the host proves it is alive (DeviceLink's host_frames).
   void host_contact(uint32_t now_us) { last_host_us_ = now_us; }
   uint32_t host_silence_ms(uint32_t now_us) const { return (now_us - last_host_us_) / 1000u; }
   // True once the host has been silent for host_hold_ms: the device holds.
@@ -152,6 +170,7 @@ class Supervisor {
   LinkMonitors monitors_[hal::kLinkCount];
   FaultRecord fault_;
   uint32_t last_host_us_ = 0;
+  bool position_valid_ = true;
 };
 
 }  // namespace rehap::safety

@@ -29,12 +29,13 @@ uint8_t TaskTable::add(const TaskConfig& config, TaskFunction fn, void* context)
   tasks_[id] = Entry{config, fn, context, 0u, deadline_of(config), TaskStats{}};
   // Insert into the priority order after every task of equal priority.
   size_t at = count_;
-  while (at > 0 && tasks_[order_[at - 1]].config.priority > config.priority) {
+  while (at > 0 && order_[at - 1]->config.priority > config.priority) {
     order_[at] = order_[at - 1];
     --at;
   }
-  order_[at] = id;
+  order_[at] = &tasks_[id];
   ++count_;
+  if (started_) find_next_release(clock_.now_us());
   return id;
 }
 
@@ -56,12 +57,25 @@ void TaskTable::start() {
     if (tasks_[i].deadline_us < quiet_us_) quiet_us_ = tasks_[i].deadline_us;
   }
   last_poll_us_ = now;
+  next_release_us_ = now;
   started_ = true;
   missed_last_poll_ = false;
 }
 
+void TaskTable::find_next_release(uint32_t now_us) {
+  // Releases lie within half the clock's range of now (periods are far
+  // shorter), so signed differences order them across the wrap.
+  int32_t soonest = INT32_MAX;
+  for (size_t i = 0; i < count_; ++i) {
+    const int32_t d = static_cast<int32_t>(tasks_[i].release_us - now_us);
+    if (d < soonest) soonest = d;
+  }
+  next_release_us_ = now_us + static_cast<uint32_t>(soonest);
+}
+
 void TaskTable::record_miss(Entry& e, uint32_t count) {
   e.stats.misses += count;
+  total_misses_ += count;
   missed_last_poll_ = true;
   overrun_flag_ = true;
 }
@@ -71,39 +85,49 @@ uint8_t TaskTable::poll() {
   if (!started_) return 0;
   const uint32_t now = clock_.now_us();
   last_poll_us_ = now;
+  // Nothing released yet. all_deadlines_met() stays right: every pending
+  // release is after now, so its deadline is more than quiet_us_ away.
+  if (!reached(now, next_release_us_)) return 0;
   // One clock read per task: a task starts when the one before it ended.
   uint32_t start = now;
   uint8_t ran = 0;
+  // The earliest release after this poll, found on the same pass (signed
+  // differences from now order releases across the clock's wrap).
+  int32_t soonest = INT32_MAX;
   for (size_t k = 0; k < count_; ++k) {
-    Entry& e = tasks_[order_[k]];
-    if (!reached(now, e.release_us)) continue;
-    const uint32_t period = e.config.period_us;
-    const uint32_t deadline = e.deadline_us;
+    Entry& e = *order_[k];
+    if (reached(now, e.release_us)) {
+      const uint32_t period = e.config.period_us;
+      const uint32_t deadline = e.deadline_us;
 
-    const uint32_t lag = start - e.release_us;
-    e.fn(e.context);
-    const uint32_t end = clock_.now_us();
-    ++ran;
+      const uint32_t lag = start - e.release_us;
+      e.fn(e.context);
+      const uint32_t end = clock_.now_us();
+      ++ran;
 
-    e.stats.runs += 1;
-    e.stats.last_start_lag_us = lag;
-    e.stats.last_run_us = end - start;
-    if (e.stats.last_run_us > e.stats.worst_run_us) e.stats.worst_run_us = e.stats.last_run_us;
-    // One miss for this release if it started late or ended late.
-    if (lag > deadline || end - e.release_us > deadline) record_miss(e, 1u);
+      e.stats.runs += 1;
+      e.stats.last_start_lag_us = lag;
+      e.stats.last_run_us = end - start;
+      if (e.stats.last_run_us > e.stats.worst_run_us) e.stats.worst_run_us = e.stats.last_run_us;
+      // One miss for this release if it started late or ended late.
+      if (lag > deadline || end - e.release_us > deadline) record_miss(e, 1u);
 
-    // Next release on the grid. Releases the table slept through (those
-    // whose successor was already due when this run ended) are skipped, not
-    // run in a burst, and each counts as missed.
-    e.release_us += period;
-    const uint32_t overdue = end - e.release_us;
-    if (reached(end, e.release_us) && overdue >= period) {
-      const uint32_t skipped = overdue / period;
-      record_miss(e, skipped);
-      e.release_us += skipped * period;
+      // Next release on the grid. Releases the table slept through (those
+      // whose successor was already due when this run ended) are skipped,
+      // not run in a burst, and each counts as missed.
+      e.release_us += period;
+      const uint32_t overdue = end - e.release_us;
+      if (reached(end, e.release_us) && overdue >= period) {
+        const uint32_t skipped = overdue / period;
+        record_miss(e, skipped);
+        e.release_us += skipped * period;
+      }
+      start = end;
     }
-    start = end;
+    const int32_t d = static_cast<int32_t>(e.release_us - now);
+    if (d < soonest) soonest = d;
   }
+  next_release_us_ = now + static_cast<uint32_t>(soonest);
   return ran;
 }
 
@@ -124,22 +148,11 @@ bool TaskTable::all_deadlines_met() const {
   return true;
 }
 
-uint32_t TaskTable::total_misses() const {
-  uint32_t total = 0;
-  for (size_t i = 0; i < count_; ++i) total += tasks_[i].stats.misses;
-  return total;
-}
 
 uint32_t TaskTable::us_until_next_release() const {
   if (!started_ || count_ == 0) return 0;
   const uint32_t now = clock_.now_us();
-  uint32_t soonest = UINT32_MAX;
-  for (size_t i = 0; i < count_; ++i) {
-    if (reached(now, tasks_[i].release_us)) return 0;
-    const uint32_t wait = tasks_[i].release_us - now;
-    if (wait < soonest) soonest = wait;
-  }
-  return soonest;
+  return reached(now, next_release_us_) ? 0u : next_release_us_ - now;
 }
 
 }  // namespace rehap::sched

@@ -75,6 +75,8 @@ class TaskTable {
   static constexpr uint8_t kInvalid = 0xff;
 
   explicit TaskTable(const hal::Clock& clock) : clock_(clock) {}
+  TaskTable(const TaskTable&) = delete;  // holds pointers into itself
+  TaskTable& operator=(const TaskTable&) = delete;
 
   // Adds a task; returns its id (its index in add order), or kInvalid when
   // the table is full, the period is 0, the priority is above 5 or fn is
@@ -102,9 +104,10 @@ class TaskTable {
   size_t size() const { return count_; }
   const TaskConfig& config(uint8_t id) const { return tasks_[id].config; }
   const TaskStats& stats(uint8_t id) const { return tasks_[id].stats; }
-  uint32_t total_misses() const;
+  // Sum of every task's misses; kept as they happen (constant time).
+  uint32_t total_misses() const { return total_misses_; }
   // Microseconds until the earliest release (0 if one is due): lets a port
-  // sleep until then.
+  // sleep until then. Constant time.
   uint32_t us_until_next_release() const;
 
  private:
@@ -119,16 +122,21 @@ class TaskTable {
 
   static uint32_t deadline_of(const TaskConfig& c) { return c.deadline_us != 0 ? c.deadline_us : c.period_us; }
   void record_miss(Entry& e, uint32_t count);
+  void find_next_release(uint32_t now_us);
 
   const hal::Clock& clock_;
   Entry tasks_[kMaxTasks] = {};
-  uint8_t order_[kMaxTasks] = {};  // ids sorted by priority (stable)
+  Entry* order_[kMaxTasks] = {};  // the entries sorted by priority (stable)
   size_t count_ = 0;
   uint32_t last_poll_us_ = 0;       // when the last poll() began
   uint32_t quiet_us_ = 0;           // shortest period or deadline
+  // The earliest pending release: a poll before it has nothing to do and
+  // returns after one comparison (most polls of a busy-waiting main loop).
+  uint32_t next_release_us_ = 0;
   bool started_ = false;
   bool missed_last_poll_ = false;
   bool overrun_flag_ = false;
+  uint32_t total_misses_ = 0;
 };
 
 }  // namespace rehap::sched

@@ -36,6 +36,7 @@ void HostClient::poll() {
         } else if constexpr (std::is_same_v<M, protocol::IdentifyResponse>) {
           have_identify = true;
           identify = m;
+          ++identify_responses;
         } else if constexpr (std::is_same_v<M, protocol::FaultRaised>) {
           faults.push_back(m);
         } else if constexpr (std::is_same_v<M, protocol::ResistanceDetected>) {
@@ -46,6 +47,8 @@ void HostClient::poll() {
           holds_reached.push_back(m);
         } else if constexpr (std::is_same_v<M, protocol::CommandRejected>) {
           rejected.push_back(m);
+        } else if constexpr (std::is_same_v<M, protocol::PositionSet>) {
+          positions_set.push_back(m);
         }
       });
     }

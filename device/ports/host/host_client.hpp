@@ -50,6 +50,8 @@ class HostClient {
   std::vector<protocol::SegmentCompleted> completed;
   std::vector<protocol::HoldReached> holds_reached;
   std::vector<protocol::CommandRejected> rejected;
+  std::vector<protocol::PositionSet> positions_set;
+  uint32_t identify_responses = 0;  // every one, repeats included
   std::vector<protocol::StateReport> report_log;  // only when keep_reports
   bool keep_reports = false;
 

@@ -19,6 +19,7 @@ void HostRig::start(const device::DeviceOptions& options) {
   }
   plant.publish();
   device.set_options(options);
+  device.set_reset_cause(reset_cause);
   device.start();
 }
 

@@ -38,6 +38,10 @@ class HostRig {
   // Host heartbeats every 100 ms while true (the gateway's habit).
   bool heartbeats = true;
 
+  // The reset the device came out of, given to it by start() (a real port
+  // reads it from the hardware). Power-on: the joint angles are known.
+  hal::ResetCause reset_cause = hal::ResetCause::kPowerOn;
+
   // Sends a sealed configure with these limits (both links the same range
   // unless changed) and returns its crc.
   uint32_t configure(float min_deg = 0.0f, float max_deg = 90.0f, float max_speed_deg_s = 10.0f,

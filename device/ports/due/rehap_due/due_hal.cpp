@@ -4,6 +4,7 @@
 namespace rehap::due {
 
 DueEncoders encoders;
+DueMotors motors;
 
 namespace {
 
@@ -31,20 +32,104 @@ void configure_decoder(Tc* tc) {
   tc->TC_CHANNEL[0].TC_CCR = TC_CCR_CLKEN | TC_CCR_SWTRG;
 }
 
+// The bridge enable straight through the PIO: usable from interrupts.
+inline void enable_line_low() {
+  const PinDescription& d = g_APinDescription[kBridgeEnablePin];
+  d.pPort->PIO_CODR = d.ulPin;
+}
+
+inline void drive_low(uint32_t pin) {
+  const PinDescription& d = g_APinDescription[pin];
+  d.pPort->PIO_CODR = d.ulPin;  // output level low before the driver is on
+}
+
+// Output, low, with no high pulse: PIO_OUTPUT_0 writes CODR before OER
+// (pinMode(OUTPUT) on the SAM core uses PIO_OUTPUT_1: a high pulse).
+inline void output_low(uint32_t pin) {
+  const PinDescription& d = g_APinDescription[pin];
+  drive_low(pin);
+  PIO_Configure(d.pPort, PIO_OUTPUT_0, d.ulPin, PIO_DEFAULT);
+}
+
+bool outputs_configured = false;
+volatile bool estop_latched = false;
+
 }  // namespace
 
 void safe_outputs() {
   // Enable first: with the bridges off nothing else matters.
-  pinMode(kBridgeEnablePin, OUTPUT);
-  digitalWrite(kBridgeEnablePin, LOW);
-  pinMode(kFemurDirectionPin, OUTPUT);
-  digitalWrite(kFemurDirectionPin, LOW);
-  pinMode(kTibiaDirectionPin, OUTPUT);
-  digitalWrite(kTibiaDirectionPin, LOW);
+  drive_low(kBridgeEnablePin);
+  drive_low(kFemurDirectionPin);
+  drive_low(kTibiaDirectionPin);
+  if (!outputs_configured) {
+    // Once: the PWM pins stay plain GPIO outputs, low, until
+    // DueMotors::begin() gives them to the PWM controller at duty 0.
+    output_low(kBridgeEnablePin);
+    output_low(kFemurDirectionPin);
+    output_low(kTibiaDirectionPin);
+    output_low(kFemurPwmPin);
+    output_low(kTibiaPwmPin);
+    outputs_configured = true;
+  }
   if (PWM->PWM_SR & ((1u << kFemurPwmChannel) | (1u << kTibiaPwmChannel))) {
     PWMC_SetDutyCycle(PWM, kFemurPwmChannel, 0);
     PWMC_SetDutyCycle(PWM, kTibiaPwmChannel, 0);
   }
+}
+
+hal::ResetCause reset_cause() {
+  switch ((RSTC->RSTC_SR & RSTC_SR_RSTTYP_Msk) >> RSTC_SR_RSTTYP_Pos) {
+    case 0:  // general reset: power-on
+    case 1:  // backup reset: wake from backup mode, VDDCORE was off
+      return hal::ResetCause::kPowerOn;
+    case 2:
+      return hal::ResetCause::kWatchdog;
+    case 3:
+      return hal::ResetCause::kSoftware;
+    case 4:
+      return hal::ResetCause::kUser;
+    default:
+      return hal::ResetCause::kUnknown;
+  }
+}
+
+// --- hardware e-stop --------------------------------------------------------
+
+namespace {
+void estop_interrupt() {
+  motors.cut_from_interrupt();  // the bridges off now; the core follows in loop()
+  estop_latched = true;
+}
+}  // namespace
+
+void estop_begin() {
+  pinMode(kEstopPin, INPUT_PULLUP);
+  attachInterrupt(digitalPinToInterrupt(kEstopPin), estop_interrupt, RISING);
+  if (digitalRead(kEstopPin) == HIGH) estop_interrupt();  // already pressed or cut
+}
+
+bool estop_requested() {
+  if (digitalRead(kEstopPin) == HIGH) estop_latched = true;
+  if (!estop_latched) return false;
+  // Latched until the input reads "run" again; the core's FAULT stays
+  // latched until the host clears it.
+  if (digitalRead(kEstopPin) == LOW) estop_latched = false;
+  return true;
+}
+
+// --- motor refresh timer ------------------------------------------------------
+
+void refresh_timer_begin() {
+  // TC1 block, channel 0 (TC3): MCK / 128 = 656.25 kHz, RC compare every
+  // 656 counts, about 1 kHz. Independent of SysTick and of the main loop.
+  pmc_enable_periph_clk(ID_TC3);
+  TC_Configure(TC1, 0, TC_CMR_WAVE | TC_CMR_WAVSEL_UP_RC | TC_CMR_TCCLKS_TIMER_CLOCK4);
+  TC_SetRC(TC1, 0, 656);
+  TC1->TC_CHANNEL[0].TC_IER = TC_IER_CPCS;
+  TC1->TC_CHANNEL[0].TC_IDR = ~TC_IER_CPCS;
+  NVIC_SetPriority(TC3_IRQn, 0);  // above USB and the decoders
+  NVIC_EnableIRQ(TC3_IRQn);
+  TC_Start(TC1, 0);
 }
 
 void watchdog_setup(uint32_t timeout_ms) {
@@ -123,6 +208,8 @@ void DueMotors::set_duty(hal::Link link, float duty) {
   digitalWrite(direction_pin_of(link), up ? HIGH : LOW);
   const uint32_t clamped = counts > kPwmPeriodCounts ? kPwmPeriodCounts : counts;
   PWMC_SetDutyCycle(PWM, pwm_channel_of(link), static_cast<uint16_t>(clamped));
+  ticks_since_refresh_ = 0;
+  if (cut_) return;  // cut by the refresh timer or the e-stop: only disable() re-arms
   if (!enabled_) {
     digitalWrite(kBridgeEnablePin, HIGH);
     enabled_ = true;
@@ -130,10 +217,24 @@ void DueMotors::set_duty(hal::Link link, float duty) {
 }
 
 void DueMotors::disable() {
-  digitalWrite(kBridgeEnablePin, LOW);  // the safety path: first and at once
+  enable_line_low();  // the safety path: first and at once
   PWMC_SetDutyCycle(PWM, kFemurPwmChannel, 0);
   PWMC_SetDutyCycle(PWM, kTibiaPwmChannel, 0);
   enabled_ = false;
+  cut_ = false;
+}
+
+void DueMotors::cut_from_interrupt() {
+  enable_line_low();
+  cut_ = true;
+}
+
+void DueMotors::on_refresh_tick() {
+  if (!enabled_ || cut_) return;
+  if (++ticks_since_refresh_ >= kRefreshTimeoutTicks) {
+    cut_from_interrupt();
+    refresh_timeouts_ = refresh_timeouts_ + 1u;
+  }
 }
 
 // --- serial -------------------------------------------------------------------
@@ -149,12 +250,20 @@ size_t DueSerialLink::read(uint8_t* out, size_t capacity) {
 }
 
 size_t DueSerialLink::write(const uint8_t* data, size_t length) {
-  // SerialUSB drops bytes (returns 0) while no host has the port open, and
-  // sends one endpoint bank at a time; report what was accepted.
+  // SerialUSB.write() waits for the endpoint bank to drain when given more
+  // than fits (a host that opened the port and stopped reading would stall
+  // the PD loop). So: the whole frame if it fits the free space now, else
+  // nothing; the core counts the frame in tx_dropped (a partial frame would
+  // only be garbage for the host to resync past), the port here too.
   const int room = SerialUSB.availableForWrite();
-  if (room <= 0) return 0;
-  const size_t chunk = length < static_cast<size_t>(room) ? length : static_cast<size_t>(room);
-  return SerialUSB.write(data, chunk);
+  if (length == 0) return 0;
+  if (room <= 0 || static_cast<size_t>(room) < length) {
+    ++dropped_writes_;
+    return 0;
+  }
+  const size_t written = SerialUSB.write(data, length);
+  if (written != length) ++dropped_writes_;
+  return written;
 }
 
 // --- watchdog -----------------------------------------------------------------
@@ -166,3 +275,8 @@ void DueWatchdog::kick() { WDT_Restart(WDT); }
 // Interrupt vectors of the two decoder blocks (names from the SAM3X CMSIS).
 extern "C" void TC0_Handler() { rehap::due::encoders.on_interrupt(rehap::hal::Link::kFemur); }
 extern "C" void TC6_Handler() { rehap::due::encoders.on_interrupt(rehap::hal::Link::kTibia); }
+// The motor refresh timer (TC1 channel 0).
+extern "C" void TC3_Handler() {
+  (void)TC1->TC_CHANNEL[0].TC_SR;  // acknowledge
+  rehap::due::motors.on_refresh_tick();
+}

@@ -14,7 +14,6 @@
 namespace {
 
 rehap::due::DueClock clock_;
-rehap::due::DueMotors motors_;
 rehap::due::DueSerialLink link_;
 rehap::due::DueWatchdog watchdog_;
 
@@ -23,7 +22,10 @@ rehap::due::DueWatchdog watchdog_;
 alignas(rehap::device::Device) uint8_t device_storage_[sizeof(rehap::device::Device)];
 rehap::device::Device* device_ = nullptr;
 
-constexpr uint32_t kWatchdogTimeoutMs = 250;
+// Short: with the kick rule (once per clean 2.5 ms PD period) a hung or
+// missing loop resets the board within 50 ms (the WDT counts 1/256 s ticks:
+// 12 ticks, ~47 ms). setup() kicks between its slower steps.
+constexpr uint32_t kWatchdogTimeoutMs = 50;
 
 // This machine's encoders, after all gearing: measure them on the machine
 // (drive a link through a known angle, read the counts) and enter them
@@ -49,21 +51,33 @@ void watchdogSetup() {
 
 void setup() {
   rehap::due::safe_outputs();
-  motors_.begin();  // PWM running at 0 duty, bridges disabled
+  watchdog_.kick();
+  rehap::due::motors.begin();  // PWM running at 0 duty, bridges disabled
+  rehap::due::refresh_timer_begin();
   rehap::due::encoders.begin();
+  rehap::due::estop_begin();
   SerialUSB.begin(0);  // native USB: the rate is ignored
-  device_ = new (device_storage_) rehap::device::Device(clock_, rehap::due::encoders, motors_, link_, watchdog_,
-                                                        rehap::due::random_boot_id());
+  watchdog_.kick();
+  device_ = new (device_storage_) rehap::device::Device(clock_, rehap::due::encoders, rehap::due::motors, link_,
+                                                        watchdog_, rehap::due::random_boot_id());
   if (!device_->set_options(machine_options())) {
     // Invalid options keep the defaults; the device still boots LOCKED
     // with the motors off, and identify tells the host which firmware it is.
   }
+  // Only a power-on reset leaves the links at the parking pose the encoders
+  // count from; after any other the host must re-reference (set_position).
+  device_->set_reset_cause(rehap::due::reset_cause());
   device_->start();  // motors off, LOCKED, tasks running
   watchdog_.kick();
 }
 
 void loop() {
+  // The hardware e-stop: its interrupt has already cut the bridges; the
+  // core's e-stop fault follows here, in the main context (the core is
+  // single-threaded). Held or cut, it faults again on every pass, so a
+  // clear-fault cannot release it.
+  if (rehap::due::estop_requested()) device_->emergency_stop();
   // The task table decides what runs; the device kicks the watchdog only
-  // when every task met its deadline.
+  // after a clean PD period.
   device_->poll();
 }

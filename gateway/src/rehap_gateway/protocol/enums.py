@@ -30,6 +30,7 @@ class MessageType(IntEnum):
     CLEAR_FAULT = 0x14
     DISCOMFORT = 0x15
     UNLOCK = 0x16
+    SET_POSITION = 0x17
     # device -> host, never resent
     ACK = 0x80
     NAK = 0x81
@@ -42,6 +43,7 @@ class MessageType(IntEnum):
     SEGMENT_COMPLETED = 0xA2
     HOLD_REACHED = 0xA3
     COMMAND_REJECTED = 0xA4
+    POSITION_SET = 0xA5
 
 
 class DeviceState(IntEnum):
@@ -78,3 +80,4 @@ class RejectReason(IntEnum):
     CONFIG_CRC_MISMATCH = 6
     FAULT_MISMATCH = 7
     OUT_OF_RANGE = 8
+    POSITION_UNKNOWN = 9  # unlock refused: the joint angles are not known (set_position)

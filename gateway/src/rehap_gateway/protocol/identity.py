@@ -9,7 +9,7 @@ It is computed here from this package's own message tables, exactly as the
 firmware computes its own from its codec's field lists, so both ends hash
 what they actually speak; the host refuses to run a job when the device's
 ``identify_response.protocol_hash`` differs. Never hard-code the value:
-the test compares it with the shared vectors (``0x688a7a62`` for this
+the test compares it with the shared vectors (``0x2af30673`` for this
 version), which is what proves the two tables agree.
 """
 

@@ -57,7 +57,7 @@ class Message:
     PAYLOAD_BYTES: ClassVar[int]  # type byte included
     HOST_TO_DEVICE: ClassVar[bool]
     REALTIME: ClassVar[bool]  # acted on at once, not put in the motion queue
-    STOP: ClassVar[bool]  # only takes motion away; may overtake at the device (§5.4)
+    STOP: ClassVar[bool]  # never starts motion (discomfort backs off); may overtake at the device (§5.4)
     _encode: ClassVar[Callable[[Any], bytes]]
     _decode: ClassVar[Callable[[bytes], Any]]
 

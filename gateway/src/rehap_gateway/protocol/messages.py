@@ -7,7 +7,7 @@ units exactly as in the spec and the C++ (``femur_min_deg``,
 ``IntEnum`` (they compare equal to plain numbers). Each class has
 ``TYPE``, ``NAME``, ``FIELDS``, ``PAYLOAD_BYTES`` and the flags
 ``HOST_TO_DEVICE``, ``REALTIME`` (acted on at once, never queued) and
-``STOP`` (only takes motion away), and ``.encode()`` gives its payload;
+``STOP`` (never starts motion; may overtake, §5.4), and ``.encode()`` gives its payload;
 ``codec.py`` decodes any payload to the right class.
 
 Every host -> device message travels through the reliable channel
@@ -42,7 +42,9 @@ __all__ = [
     "QueueSegment",
     "ResistanceDetected",
     "Resume",
+    "PositionSet",
     "SegmentCompleted",
+    "SetPosition",
     "SetReportRate",
     "StateReport",
     "Unlock",
@@ -82,7 +84,12 @@ class Event(DeviceMessage):
 
 @message(0x01, "identify_request")
 class IdentifyRequest(HostMessage):
-    """Opens (or re-opens) a session; accepted whatever its seq (§5.2)."""
+    """Opens (or re-opens) a session; with a new ``session_nonce`` accepted
+    whatever its seq (§5.2). The same nonce again is answered again but never
+    rewinds the device's sequence. :class:`HostSender` picks a random nonce
+    per session; the identify_response echoes it."""
+
+    session_nonce: U32 = 0
 
 
 @message(0x02, "host_heartbeat")
@@ -156,7 +163,8 @@ class ClearFault(HostMessage):
 
 @message(0x15, "discomfort")
 class Discomfort(HostMessage):
-    """The patient's "stop, it hurts": a hold recorded as such. A stop."""
+    """The patient's "stop, it hurts": during a job the device backs the leg
+    off (up to 5 deg) and then holds, as for felt resistance. A stop."""
 
 
 @message(0x16, "unlock")
@@ -164,6 +172,16 @@ class Unlock(HostMessage):
     """LOCKED -> IDLE, only under the configuration the host names."""
 
     config_crc: U32
+
+
+@message(0x17, "set_position")
+class SetPosition(HostMessage):
+    """Re-references the joint angles after the therapist confirmed the leg's
+    pose: the links are at these angles now. Only in LOCKED; the one way to
+    make a lost position valid again (FAULTS.md, "Position")."""
+
+    femur_deg: F32
+    tibia_deg: F32
 
 
 # --------------------------------------------------------------------------
@@ -188,6 +206,8 @@ class IdentifyResponse(DeviceMessage):
     max_frame_bytes: U8
     window_frames: U8
     firmware_version: C32
+    session_nonce: U32 = 0  # the identify_request's, echoed
+    position_valid: U8 = 0  # 1: joint angles known; 0: unlock refused until set_position
 
 
 @message(0x83, "device_heartbeat")
@@ -197,6 +217,7 @@ class DeviceHeartbeat(DeviceMessage):
     device_time_us: U32
     boot_id: U32
     state: DeviceState
+    position_valid: U8 = 0  # as in identify_response
 
 
 @message(0x84, "state_report")
@@ -229,6 +250,7 @@ class StateReport(DeviceMessage):
     events_emitted: U32  # = event_index of the latest event
     commands_rejected: U32
     last_completed_segment_id: U32
+    position_valid: U8 = 0  # as in identify_response
 
 
 @message(0xA0, "fault_raised")
@@ -271,3 +293,15 @@ class CommandRejected(Event):
     rejected_type: U8  # the command's type byte, as received
     reason: RejectReason
     detail: U32  # segment_id for queue_segment, else the device's refusal code or 0
+
+
+@message(0xA5, "position_set")
+class PositionSet(Event):
+    """A set_position took effect: the angles after and before."""
+
+    event_index: U32
+    device_time_us: U32
+    femur_deg: F32
+    tibia_deg: F32
+    femur_was_deg: F32
+    tibia_was_deg: F32

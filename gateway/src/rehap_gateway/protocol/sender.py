@@ -9,8 +9,10 @@ host duties the C++ leaves to its caller: a queue for commands that do not
 fit the window yet, and the host heartbeat.
 
 - **Session.** :meth:`start_session` picks a random starting seq (so frames
-  of an earlier session cannot pass for this one's), writes one ``0x7E``
-  and ``identify_request`` alone. Until the ``identify_response`` whose
+  of an earlier session cannot pass for this one's) and a random 32-bit
+  :attr:`session_nonce`, writes one ``0x7E`` and ``identify_request``
+  (carrying the nonce) alone; the device answers a resend of it again
+  without rewinding its sequence. Until the ``identify_response`` whose
   frame seq byte is that seq + 1 arrives, nothing else is sent and no
   other device frame's seq byte is trusted. (Checking its
   ``protocol_hash`` and ``boot_id`` is the connection manager's.)
@@ -106,6 +108,7 @@ class HostSender:
         self._out = bytearray()
         self._started = False
         self._opening = False
+        self._session_nonce = 0
         self._base_seq = 0  # seq of the oldest frame in flight (or the next one)
         self._next_ticket = 1
         self._acked_through = 0
@@ -124,6 +127,12 @@ class HostSender:
     def opening(self) -> bool:
         """True from :meth:`start_session` until the identify_response."""
         return self._opening
+
+    @property
+    def session_nonce(self) -> int:
+        """The nonce of this session's identify_request (random per
+        session); the identify_response must echo it."""
+        return self._session_nonce
 
     @property
     def is_open(self) -> bool:
@@ -171,8 +180,11 @@ class HostSender:
 
     # ------------------------------------------------------------ sending
 
-    def start_session(self, now_ms: int, first_seq: int | None = None) -> list[tuple[int, HostMessage]]:
-        """Opens a session at ``first_seq`` (random when None), forgetting
+    def start_session(
+        self, now_ms: int, first_seq: int | None = None, session_nonce: int | None = None
+    ) -> list[tuple[int, HostMessage]]:
+        """Opens a session at ``first_seq`` (random when None) with
+        ``session_nonce`` (random when None; tests fix it), forgetting
         everything in flight or waiting, and queues the sync byte and the
         identify_request. Returns what was dropped as ``(ticket, message)``:
         none of it will be sent, and the caller must never resend motion
@@ -187,7 +199,8 @@ class HostSender:
         self._rto_ms = self._base_rto_ms
         self._timer_start_ms = now_ms
         self._last_write_ms = None  # so the first write is preceded by a sync byte
-        request = IdentifyRequest()
+        self._session_nonce = secrets.randbits(32) if session_nonce is None else session_nonce & 0xFFFFFFFF
+        request = IdentifyRequest(session_nonce=self._session_nonce)
         self._send_new(self._take_ticket(), request, request.encode(), now_ms)
         return dropped
 

@@ -1,0 +1,392 @@
+"""Benchmark: the gateway's Zenoh path at 100 Hz, measured from another process.
+
+Three processes, all on 127.0.0.1 (scouting off, explicit endpoints):
+
+``source``      a synthetic device: sends real ``state_report`` frames (the
+                protocol codec's bytes) over TCP at 100 Hz, like rehap-sim
+                behind ``socket://``. Its ``device_time_us`` is its own
+                Unix time in µs (mod 2**32) so the end-to-end delay can be
+                computed at the far end.
+``gateway``     what the gateway does per report: read the bytes, resync and
+                CRC-check (FrameDecoder), decode, build the ``State`` model,
+                stamp and record it (Recorder, SQLite WAL, synchronous=FULL,
+                real file), and publish it with ``GatewayServer`` as a Zenoh
+                router. It stamps ``received_unix_ns`` when the bytes were read.
+``subscriber``  a Zenoh client in its own process subscribed to
+                ``rehap/<id>/state``; parses every payload into the model.
+
+Reported: the state rate the subscriber sees (and seq gaps); the latency the
+gateway adds = subscriber receive time - gateway read time (decode + model +
+record + Zenoh + loopback + the subscriber's parse), p50/p99/max; the
+end-to-end delay from the source's send; and the gateway's CPU share of one
+core (utime+stime from /proc over the measured window).
+
+With ``--gateway-cmd`` the gateway process is replaced by a command line
+(e.g. ``rehap gateway --serial socket://127.0.0.1:{source_port} ...``) and
+``--source-cmd`` the synthetic source (e.g. rehap-sim); ``{zenoh_port}`` and
+``{source_port}`` are substituted. Run: ``python bench/gateway/bench_zenoh.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import shlex
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+DEVICE = "bench"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# --------------------------------------------------------------------------- source
+
+
+def run_source(port: int, rate_hz: float, duration_s: float) -> None:
+    from rehap_gateway.protocol import DeviceState, StateReport, encode_message_frame
+
+    server = socket.socket()
+    server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    server.bind(("127.0.0.1", port))
+    server.listen(1)
+    print("ready", flush=True)
+    conn, _ = server.accept()
+    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    period = 1.0 / rate_hz
+    start = time.monotonic()
+    n = 0
+    seq = 0
+    while time.monotonic() - start < duration_s:
+        target = start + n * period
+        delay = target - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        t = n * period
+        report = StateReport(
+            device_time_us=(time.time_ns() // 1000) & 0xFFFFFFFF, state=DeviceState.RUNNING, queue_credits=6,
+            fault_code=0, config_crc=0x1234, segment_id=1 + n // 100, segment_elapsed_ms=(n % 100) * 10,
+            femur_reference_deg=30.0 + 10.0 * (t % 1.0), femur_position_deg=30.0, femur_velocity_deg_s=5.0,
+            femur_output_duty=0.25, tibia_reference_deg=45.0, tibia_position_deg=44.8, tibia_velocity_deg_s=-2.0,
+            tibia_output_duty=-0.1, frames_accepted=n, bad_frames=0, naks_sent=0, overruns=0, tx_dropped=0,
+            faults_raised=0, events_emitted=0, commands_rejected=0, last_completed_segment_id=n // 100,
+        )
+        try:
+            conn.sendall(encode_message_frame(seq, report))
+        except OSError:
+            break
+        seq = (seq + 1) & 0x0F
+        n += 1
+    conn.close()
+    server.close()
+
+
+# --------------------------------------------------------------------------- gateway
+
+
+class _SyntheticService:
+    """Reads frames from the source and emits State like the device service."""
+
+    def __init__(self, source_port: int) -> None:
+        self.source_port = source_port
+        self.listeners: list = []
+        self.reports = 0
+
+    def subscribe(self, listener):
+        self.listeners.append(listener)
+        return lambda: self.listeners.remove(listener)
+
+    async def command(self, request):
+        from rehap_gateway.api.models import CommandReply
+
+        return CommandReply.refuse(request, "not_connected", "benchmark source")
+
+    async def run(self) -> None:
+        from rehap_gateway.api.models import State
+        from rehap_gateway.protocol import FrameDecoder, StateReport, decode_frame
+
+        reader, _ = await asyncio.open_connection("127.0.0.1", self.source_port)
+        decoder = FrameDecoder()
+        while True:
+            data = await reader.read(4096)
+            if not data:
+                return
+            now_ns = time.time_ns()
+            for frame in decoder.feed(data):
+                message = decode_frame(frame)
+                if isinstance(message, StateReport):
+                    state = State.from_report(message, device_id=DEVICE, received_unix_ns=now_ns)
+                    self.reports += 1
+                    for listener in self.listeners:
+                        listener(state)
+
+
+def run_gateway(zenoh_port: int, source_port: int, db: str) -> None:
+    from rehap_gateway.api.server import serve
+    from rehap_gateway.api.zenoh_config import ZenohSettings
+    from rehap_gateway.recording import Recorder
+
+    async def main() -> None:
+        service = _SyntheticService(source_port)
+        settings = ZenohSettings.for_gateway(listen=[f"tcp/127.0.0.1:{zenoh_port}"])
+        recorder = Recorder(db, device_id=DEVICE, synchronous=os.environ.get("BENCH_SYNC", "FULL"),
+                            flush_interval_s=float(os.environ.get("BENCH_FLUSH_S", "0.1")))
+        try:
+            async with serve(service, DEVICE, settings=settings, recorder=recorder):
+                print("ready", flush=True)
+                await service.run()
+        finally:
+            recorder.close()
+
+    asyncio.run(main())
+
+
+# --------------------------------------------------------------------------- subscriber
+
+
+def run_subscriber(zenoh_port: int, warmup_s: float, duration_s: float, e2e: bool) -> None:
+    import zenoh
+
+    from rehap_gateway.api.keys import DeviceKeys
+    from rehap_gateway.api.models import State
+    from rehap_gateway.api.zenoh_config import ZenohSettings, build_config
+
+    samples: list[tuple[int, int, int, int]] = []
+    measuring = [False]
+
+    def on_state(sample: zenoh.Sample) -> None:
+        recv_ns = time.time_ns()
+        state = State.model_validate_json(sample.payload.to_bytes())
+        if measuring[0]:
+            samples.append((recv_ns, state.seq, state.received_unix_ns, state.device_time_us))
+
+    session = zenoh.open(build_config(ZenohSettings.for_client([f"tcp/127.0.0.1:{zenoh_port}"])))
+    try:
+        sub = session.declare_subscriber(DeviceKeys(DEVICE).state, on_state)
+        print("ready", flush=True)
+        time.sleep(warmup_s)
+        measuring[0] = True
+        t0 = time.monotonic()
+        time.sleep(duration_s)
+        measuring[0] = False
+        window = time.monotonic() - t0
+        sub.undeclare()
+    finally:
+        session.close()
+    added_ms, e2e_ms = [], []
+    for recv_ns, _seq, read_ns, device_us in samples:
+        if read_ns:
+            added_ms.append((recv_ns - read_ns) / 1e6)
+        if e2e:  # the synthetic source's device clock is Unix time in µs mod 2**32
+            e2e_ms.append((((recv_ns // 1000) - device_us) % 2**32) / 1000.0)
+    seqs = [s[1] for s in samples]
+    gaps = sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1)
+    print(json.dumps({
+        "received": len(samples), "window_s": window, "rate_hz": len(samples) / window, "seq_gaps": gaps,
+        "added_ms": _stats(added_ms), "end_to_end_ms": _stats(e2e_ms),
+    }), flush=True)
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {}
+    ordered = sorted(values)
+    pick = lambda q: ordered[min(len(ordered) - 1, int(q * len(ordered)))]  # noqa: E731
+    return {"p50": statistics.median(ordered), "p99": pick(0.99), "max": ordered[-1], "n": len(ordered)}
+
+
+# --------------------------------------------------------------------------- per-report CPU
+
+
+def run_micro(reports: int, db: str) -> dict[str, float]:
+    """CPU per state report of the gateway's Python path, in one process:
+    decode the frame, build State, record it (SQLite), put it on Zenoh
+    with a subscriber in this process. Wake-ups and idle costs excluded:
+    the lower bound the 100 Hz figure adds to."""
+    import zenoh
+
+    from rehap_gateway.api.models import State
+    from rehap_gateway.api.server import GatewayServer
+    from rehap_gateway.api.zenoh_config import ZenohSettings, build_config
+    from rehap_gateway.protocol import DeviceState, FrameDecoder, StateReport, decode_frame, encode_message_frame
+    from rehap_gateway.recording import Recorder
+
+    port = _free_port()
+    router = zenoh.open(build_config(ZenohSettings.for_gateway(listen=[f"tcp/127.0.0.1:{port}"])))
+    client = zenoh.open(build_config(ZenohSettings.for_client([f"tcp/127.0.0.1:{port}"])))
+    got = [0]
+    sub = client.declare_subscriber(f"rehap/{DEVICE}/state", lambda s: got.__setitem__(0, got[0] + 1))
+    recorder = Recorder(db, device_id=DEVICE)
+
+    class _Null:
+        def subscribe(self, listener):
+            return None
+
+        async def command(self, request):
+            raise NotImplementedError
+
+    server = GatewayServer(_Null(), router, DEVICE, recorder=recorder)
+    asyncio.run(server.start())
+    frames = []
+    for n in range(reports):
+        report = StateReport(
+            device_time_us=n * 10_000, state=DeviceState.RUNNING, queue_credits=6, fault_code=0, config_crc=1,
+            segment_id=1, segment_elapsed_ms=n, femur_reference_deg=n * 0.01, femur_position_deg=1.0,
+            femur_velocity_deg_s=1.0, femur_output_duty=0.1, tibia_reference_deg=2.0, tibia_position_deg=2.0,
+            tibia_velocity_deg_s=0.0, tibia_output_duty=0.0, frames_accepted=n, bad_frames=0, naks_sent=0,
+            overruns=0, tx_dropped=0, faults_raised=0, events_emitted=0, commands_rejected=0,
+            last_completed_segment_id=0,
+        )
+        frames.append(encode_message_frame(n & 0x0F, report))
+    decoder = FrameDecoder()
+    time.sleep(0.3)
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    for data in frames:
+        for frame in decoder.feed(data):
+            server.publish(State.from_report(decode_frame(frame), device_id=DEVICE))
+    recorder.flush()
+    cpu1, wall1 = time.process_time(), time.perf_counter()
+    time.sleep(0.3)
+    asyncio.run(server.close())
+    sub.undeclare()
+    client.close()
+    router.close()
+    recorder.close()
+    return {"reports": reports, "cpu_us_per_report": (cpu1 - cpu0) / reports * 1e6,
+            "wall_us_per_report": (wall1 - wall0) / reports * 1e6, "delivered": got[0]}
+
+
+# --------------------------------------------------------------------------- orchestration
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    ticks = os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / ticks  # utime, stime
+
+
+def _spawn(args: list[str]) -> subprocess.Popen:
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
+    return proc
+
+
+def _wait_ready(proc: subprocess.Popen, what: str) -> None:
+    line = proc.stdout.readline().strip()
+    if line != "ready":
+        raise SystemExit(f"{what} did not start (said {line!r})")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--role", choices=("source", "gateway", "subscriber"), help=argparse.SUPPRESS)
+    parser.add_argument("--zenoh-port", type=int)
+    parser.add_argument("--source-port", type=int)
+    parser.add_argument("--db")
+    parser.add_argument("--rate-hz", type=float, default=100.0)
+    parser.add_argument("--warmup-s", type=float, default=2.0)
+    parser.add_argument("--duration-s", type=float, default=20.0)
+    parser.add_argument("--gateway-cmd", help="run this instead of the built-in gateway ({zenoh_port}, {source_port})")
+    parser.add_argument("--source-cmd", help="run this instead of the synthetic source ({source_port})")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON only")
+    parser.add_argument("--e2e", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--micro-reports", type=int, default=5000, help="reports for the per-report CPU figure (0 = skip)")
+    args = parser.parse_args()
+    if args.role == "source":
+        run_source(args.source_port, args.rate_hz, args.duration_s)
+        return 0
+    if args.role == "gateway":
+        run_gateway(args.zenoh_port, args.source_port, args.db)
+        return 0
+    if args.role == "subscriber":
+        run_subscriber(args.zenoh_port, args.warmup_s, args.duration_s, args.e2e)
+        return 0
+
+    me = [sys.executable, os.path.abspath(__file__)]
+    zenoh_port, source_port = _free_port(), _free_port()
+    subst = {"zenoh_port": zenoh_port, "source_port": source_port}
+    total_s = args.warmup_s + args.duration_s + 3.0
+    procs: list[subprocess.Popen] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            if args.source_cmd:
+                source = subprocess.Popen(shlex.split(args.source_cmd.format(**subst)))
+                procs.append(source)
+                time.sleep(1.0)
+            else:
+                source = _spawn(me + ["--role", "source", "--source-port", str(source_port),
+                                      "--rate-hz", str(args.rate_hz), "--duration-s", str(total_s + 2)])
+                procs.append(source)
+                _wait_ready(source, "source")
+            if args.gateway_cmd:
+                gateway = subprocess.Popen(shlex.split(args.gateway_cmd.format(**subst)))
+                procs.append(gateway)
+                time.sleep(2.0)
+            else:
+                gateway = _spawn(me + ["--role", "gateway", "--zenoh-port", str(zenoh_port),
+                                       "--source-port", str(source_port), "--db", str(Path(tmp) / "bench.db")])
+                procs.append(gateway)
+                _wait_ready(gateway, "gateway")
+            subscriber = _spawn(me + ["--role", "subscriber", "--zenoh-port", str(zenoh_port),
+                                      "--warmup-s", str(args.warmup_s), "--duration-s", str(args.duration_s)]
+                                + ([] if args.source_cmd else ["--e2e"]))
+            procs.append(subscriber)
+            _wait_ready(subscriber, "subscriber")
+            time.sleep(args.warmup_s)
+            cpu0, wall0 = _cpu_s(gateway.pid), time.monotonic()
+            time.sleep(args.duration_s)
+            cpu1, wall1 = _cpu_s(gateway.pid), time.monotonic()
+            result = json.loads(subscriber.stdout.readline())
+            subscriber.wait(10)
+        finally:
+            for proc in reversed(procs):
+                if proc.poll() is None:
+                    proc.terminate()
+                    try:
+                        proc.wait(5)
+                    except subprocess.TimeoutExpired:
+                        proc.kill()
+    result["gateway_cpu_percent_of_core"] = 100.0 * (cpu1 - cpu0) / (wall1 - wall0)
+    result["load_average_1m"] = os.getloadavg()[0]
+    result["cpus"] = os.cpu_count()
+    if args.micro_reports:
+        with tempfile.TemporaryDirectory() as tmp:
+            result["per_report"] = run_micro(args.micro_reports, str(Path(tmp) / "micro.db"))
+    result["source"] = args.source_cmd or "synthetic 100 Hz state_report frames over TCP"
+    result["gateway"] = args.gateway_cmd or "built-in: FrameDecoder + decode + State + Recorder(SQLite) + GatewayServer"
+    result["rate_target_hz"] = args.rate_hz
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    a, e = result["added_ms"], result["end_to_end_ms"]
+    print(f"source:     {result['source']}")
+    print(f"gateway:    {result['gateway']}")
+    print(f"rate seen by a subscriber in another process: {result['rate_hz']:.2f} Hz "
+          f"(target {args.rate_hz:g}; {result['received']} in {result['window_s']:.1f} s, {result['seq_gaps']} seq gaps)")
+    if a:
+        print(f"latency the gateway adds (read -> subscriber parsed): p50 {a['p50']:.3f} ms  p99 {a['p99']:.3f} ms  "
+              f"max {a['max']:.3f} ms   goal p99 <= 2 ms: {'met' if a['p99'] <= 2.0 else 'NOT met'}")
+    if e:
+        print(f"end to end (source send -> subscriber): p50 {e['p50']:.3f} ms  p99 {e['p99']:.3f} ms  max {e['max']:.3f} ms")
+    cpu = result["gateway_cpu_percent_of_core"]
+    print(f"gateway CPU: {cpu:.2f} % of one core   goal <= 5 %: {'met' if cpu <= 5.0 else 'NOT met'}")
+    if "per_report" in result:
+        micro = result["per_report"]
+        print(f"gateway Python path per report (decode+State+record+put, in-process): {micro['cpu_us_per_report']:.1f} us CPU"
+              f" = {micro['cpu_us_per_report'] * args.rate_hz / 1e4:.2f} % of a core at {args.rate_hz:g} Hz")
+    print(f"machine: {result['cpus']} CPUs, load average {result['load_average_1m']:.1f} during the run")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,30 @@
+// rehap-sim's console mode: the machine in real time behind a serial line
+// the gateway can open (a pseudo-terminal or a TCP socket for pyserial's
+// socket:// URL). See README.md, "Real time".
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "plant_params.hpp"
+
+namespace rehap::sim {
+
+struct RealtimeOptions {
+  bool pty = false;
+  bool tcp = false;
+  std::string tcp_host = "127.0.0.1";
+  uint16_t tcp_port = 0;  // 0: a free port, printed
+  uint32_t boot_id = 0;
+  uint64_t seed = 1;
+  double speed = 1.0;        // sim seconds per wall second
+  double noise_rate = 0.0;   // serial noise per byte, both directions
+  double noise_drop_fraction = 0.5;
+  double duration_s = 0.0;   // 0: until SIGINT/SIGTERM
+  std::string status_path;   // optional: a JSON line of the truth, each second
+};
+
+// Runs until a signal (or duration_s); returns the exit code.
+int run_realtime(const PlantParams& params, const RealtimeOptions& options);
+
+}  // namespace rehap::sim

@@ -1,0 +1,500 @@
+"""The JSON payloads of the gateway's Zenoh API, one pydantic model each.
+
+Every message the gateway publishes carries ``topic`` (which key it travels
+on: ``state``, ``event`` or ``job``), the ``device_id``, the gateway's
+``seq`` and ``gateway_time_s``. ``seq`` is one counter for all three topics
+of a device, assigned by the gateway's recorder as the message is recorded
+(``recording.py``): it only counts up, by exactly one per message, so a
+subscriber that sees ``seq`` jump knows it missed messages and can fetch
+exactly those from the ``history`` queryable (:class:`HistoryQuery`).
+Producers (the device service) leave ``seq`` at 0; the server stamps it.
+
+Events are a union discriminated by ``kind``; commands a union
+discriminated by ``command``; a history record a union discriminated by
+``topic`` (and, for events, by ``kind``). Parse any of them with the
+``TypeAdapter``s at the bottom (:func:`parse_event`, :func:`parse_command`,
+:func:`parse_record`).
+
+Names follow the house style: ``femur``/``tibia`` for links a/b, units in
+the name (``_deg``, ``_deg_s``, ``_s``, ``_us``).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+
+from rehap_routines.limits import Limits
+
+from ..protocol.enums import Controller, DeviceState
+from ..protocol.faults import describe_fault
+
+__all__ = [
+    "API_VERSION",
+    "Command",
+    "CommandReply",
+    "CommandEvent",
+    "CommandRejectedEvent",
+    "ConnectionEvent",
+    "DeviceStateName",
+    "Event",
+    "FaultEvent",
+    "FaultInfo",
+    "HistoryQuery",
+    "HistoryReply",
+    "HoldReachedEvent",
+    "JobProgress",
+    "JobState",
+    "JobTransitionEvent",
+    "LinkState",
+    "Record",
+    "RefusalCode",
+    "ResistanceEvent",
+    "SegmentCompletedEvent",
+    "State",
+    "StateChangeEvent",
+    "DiscomfortEvent",
+    "StartJob",
+    "Hold",
+    "Resume",
+    "Cancel",
+    "Estop",
+    "ClearFault",
+    "Discomfort",
+    "Jog",
+    "JogKeepalive",
+    "TERMINAL_JOB_STATES",
+    "device_state_name",
+    "fault_info",
+    "parse_command",
+    "parse_event",
+    "parse_record",
+]
+
+#: Bumped when a payload changes incompatibly; served in HistoryReply.
+API_VERSION = 1
+
+DeviceStateName = Literal["boot", "locked", "idle", "running", "held", "fault"]
+JobState = Literal["queued", "running", "held", "completed", "cancelled", "failed", "interrupted"]
+TERMINAL_JOB_STATES: frozenset[str] = frozenset({"completed", "cancelled", "failed", "interrupted"})
+
+
+def device_state_name(state: int | DeviceState) -> DeviceStateName:
+    """``DeviceState.RUNNING`` (or 3) -> ``"running"``."""
+    return DeviceState(state).name.lower()  # type: ignore[return-value]
+
+
+def _now_s() -> float:
+    return time.time()
+
+
+class _Model(BaseModel):
+    # extra="ignore" on what we receive keeps an older client working when a
+    # newer gateway adds a field; what we send is always complete.
+    model_config = ConfigDict(extra="ignore", frozen=False)
+
+    def to_json_bytes(self) -> bytes:
+        return self.model_dump_json().encode()
+
+
+# --------------------------------------------------------------------------
+# state: every device report, at the report rate (100 Hz)
+
+
+class LinkState(_Model):
+    """One link as the device reported it."""
+
+    reference_deg: float  # where the trajectory says the link should be
+    position_deg: float  # measured (encoder)
+    velocity_deg_s: float  # measured
+    output_duty: float  # motor command, -1..1
+
+
+class FaultInfo(_Model):
+    """A latched fault: its code and the name and summary of faults.json."""
+
+    code: int
+    name: str
+    summary: str
+
+
+def fault_info(code: int) -> FaultInfo | None:
+    """None for 0 (no fault); otherwise the fault's description (never raises)."""
+    if code == 0:
+        return None
+    fault = describe_fault(code)
+    return FaultInfo(code=code, name=fault.name, summary=fault.summary)
+
+
+class _Published(_Model):
+    device_id: str = ""
+    seq: int = Field(default=0, ge=0)  # stamped by the recorder; 0 = not yet
+    gateway_time_s: float = Field(default_factory=_now_s)  # Unix time the gateway made it
+    job_id: str | None = None  # the job running when it was made, if any
+
+
+class State(_Published):
+    """One state report (``rehap/<device_id>/state``)."""
+
+    topic: Literal["state"] = "state"
+    device_time_us: int  # the device's clock, unwrapped by the gateway (monotonic)
+    received_unix_ns: int = 0  # when the gateway read the report off the link (for latency)
+    state: DeviceStateName
+    fault: FaultInfo | None = None
+    queue_credits: int  # free motion-queue slots on the device
+    segment_id: int = 0  # executing segment, 0 = none
+    segment_elapsed_ms: int = 0
+    last_completed_segment_id: int = 0
+    config_crc: int = 0
+    femur: LinkState  # link a
+    tibia: LinkState  # link b
+
+    @classmethod
+    def from_report(
+        cls,
+        report: Any,
+        *,
+        device_id: str,
+        device_time_us: int | None = None,
+        received_unix_ns: int | None = None,
+        job_id: str | None = None,
+    ) -> "State":
+        """From a ``protocol.StateReport``; pass the unwrapped device time
+        if the caller tracks it (the report's own wraps every ~71.6 min)."""
+        return cls(
+            device_id=device_id,
+            job_id=job_id,
+            device_time_us=report.device_time_us if device_time_us is None else device_time_us,
+            received_unix_ns=time.time_ns() if received_unix_ns is None else received_unix_ns,
+            state=device_state_name(report.state),
+            fault=fault_info(int(report.fault_code)),
+            queue_credits=report.queue_credits,
+            segment_id=report.segment_id,
+            segment_elapsed_ms=report.segment_elapsed_ms,
+            last_completed_segment_id=report.last_completed_segment_id,
+            config_crc=report.config_crc,
+            femur=LinkState(
+                reference_deg=report.femur_reference_deg,
+                position_deg=report.femur_position_deg,
+                velocity_deg_s=report.femur_velocity_deg_s,
+                output_duty=report.femur_output_duty,
+            ),
+            tibia=LinkState(
+                reference_deg=report.tibia_reference_deg,
+                position_deg=report.tibia_position_deg,
+                velocity_deg_s=report.tibia_velocity_deg_s,
+                output_duty=report.tibia_output_duty,
+            ),
+        )
+
+
+# --------------------------------------------------------------------------
+# event: faults, state changes, job transitions, ... (``rehap/<id>/event``)
+
+
+class _Event(_Published):
+    topic: Literal["event"] = "event"
+    device_time_us: int | None = None  # when the device saw it, if it came from the device
+    event_index: int | None = None  # the device's event_index (gaps = lost device events)
+    message: str = ""  # one line for people (the monitor prints it)
+
+
+class FaultEvent(_Event):
+    """The device latched a fault (motors are off)."""
+
+    kind: Literal["fault"] = "fault"
+    fault: FaultInfo
+    femur_deg: float | None = None
+    tibia_deg: float | None = None
+
+
+class StateChangeEvent(_Event):
+    """The device's state changed (seen in reports or heartbeats)."""
+
+    kind: Literal["state_change"] = "state_change"
+    previous: DeviceStateName | None
+    current: DeviceStateName
+
+
+class JobTransitionEvent(_Event):
+    """A job changed state; ``reason`` says why for failed / interrupted / refused moves."""
+
+    kind: Literal["job_transition"] = "job_transition"
+    job_id: str | None = None
+    previous: JobState | None
+    current: JobState
+    reason: str | None = None
+
+
+class ResistanceEvent(_Event):
+    """The device felt the patient resist (spasm) on these links."""
+
+    kind: Literal["resistance"] = "resistance"
+    femur: bool
+    tibia: bool
+    femur_deg: float
+    tibia_deg: float
+
+
+class HoldReachedEvent(_Event):
+    kind: Literal["hold_reached"] = "hold_reached"
+    femur_deg: float
+    tibia_deg: float
+
+
+class SegmentCompletedEvent(_Event):
+    kind: Literal["segment_completed"] = "segment_completed"
+    segment_id: int
+
+
+class CommandRejectedEvent(_Event):
+    """The device refused a delivered command (protocol RejectReason)."""
+
+    kind: Literal["command_rejected"] = "command_rejected"
+    rejected_type: int
+    reason: str  # RejectReason name, lower case
+    detail: int = 0
+
+
+class DiscomfortEvent(_Event):
+    """The patient (or therapist) pressed "stop, it hurts"."""
+
+    kind: Literal["discomfort"] = "discomfort"
+    issued_by: str | None = None
+
+
+class ConnectionEvent(_Event):
+    """The gateway's serial link to the device: connected (with the device's
+    identity), lost, or a reset seen (new boot id)."""
+
+    kind: Literal["connection"] = "connection"
+    status: Literal["connected", "lost", "device_reset", "protocol_mismatch"]
+    boot_id: int | None = None
+    firmware_version: str | None = None
+    serial_url: str | None = None
+
+
+class CommandEvent(_Event):
+    """A command the gateway received on ``cmd`` and what it answered: the
+    run's record says who held, resumed or stopped it, and when."""
+
+    kind: Literal["command"] = "command"
+    command: str
+    status: Literal["accepted", "refused"]
+    refusal: str | None = None
+    reason: str | None = None
+    request_id: str | None = None
+    issued_by: str | None = None
+
+
+Event = Annotated[
+    Union[
+        CommandEvent,
+        FaultEvent,
+        StateChangeEvent,
+        JobTransitionEvent,
+        ResistanceEvent,
+        HoldReachedEvent,
+        SegmentCompletedEvent,
+        CommandRejectedEvent,
+        DiscomfortEvent,
+        ConnectionEvent,
+    ],
+    Field(discriminator="kind"),
+]
+
+
+# --------------------------------------------------------------------------
+# job: progress of the running job (``rehap/<id>/job``), at each report and each transition
+
+
+class JobProgress(_Published):
+    topic: Literal["job"] = "job"
+    job_id: str  # type: ignore[assignment]  # always set here
+    state: JobState
+    progress: float = Field(ge=0.0, le=1.0)  # executed device time / total duration
+    elapsed_s: float = Field(ge=0.0)  # executed device time (holds do not count)
+    remaining_s: float = Field(ge=0.0)
+    total_s: float = Field(ge=0.0)
+    segment_id: int = 0  # executing segment
+    segments_total: int = 0
+    reason: str | None = None  # for failed / interrupted / cancelled
+
+
+# --------------------------------------------------------------------------
+# cmd: queryable ``rehap/<id>/cmd``; the query payload is a Command, the reply a CommandReply
+
+
+class _Command(_Model):
+    model_config = ConfigDict(extra="forbid")  # a misspelt field in a command is an error, not ignored
+
+    request_id: str | None = None  # echoed in the reply
+    issued_by: str | None = None  # who (webapp user, "monitor", ...), for the record
+
+
+class StartJob(_Command):
+    command: Literal["start_job"] = "start_job"
+    routine: str  # routine text (rehap_routines language)
+    limits: Limits  # the patient's range of motion and speed limits
+    controller: Literal["paper", "rehap"] = "rehap"
+    job_id: str | None = None  # the gateway makes one if absent
+    patient_height_m: float = Field(default=1.75, gt=0.5, lt=2.5)
+    patient_weight_kg: float = Field(default=75.0, gt=10.0, lt=300.0)
+    resistance_sensitivity: float = Field(default=0.5, ge=0.0, le=1.0)
+
+    def controller_enum(self) -> Controller:
+        return Controller[self.controller.upper()]
+
+
+class Hold(_Command):
+    command: Literal["hold"] = "hold"
+
+
+class Resume(_Command):
+    command: Literal["resume"] = "resume"
+
+
+class Cancel(_Command):
+    command: Literal["cancel"] = "cancel"
+
+
+class Estop(_Command):
+    command: Literal["estop"] = "estop"
+
+
+class ClearFault(_Command):
+    command: Literal["clear_fault"] = "clear_fault"
+    fault_code: int = Field(ge=1, le=0xFFFF)  # must be the latched one (the device checks)
+
+
+class Discomfort(_Command):
+    command: Literal["discomfort"] = "discomfort"
+
+
+class Jog(_Command):
+    """Capture mode: move towards these targets (None = keep that link);
+    rate-limited to ``limits``' speeds; also a keep-alive."""
+
+    command: Literal["jog"] = "jog"
+    femur_deg: float | None = Field(default=None, allow_inf_nan=False)
+    tibia_deg: float | None = Field(default=None, allow_inf_nan=False)
+    limits: Limits | None = None  # the patient's; the gateway's defaults if None
+
+
+class JogKeepalive(_Command):
+    """The dead-man: without a jog or keep-alive for 500 ms the device holds."""
+
+    command: Literal["jog_keepalive"] = "jog_keepalive"
+
+
+Command = Annotated[
+    Union[StartJob, Hold, Resume, Cancel, Estop, ClearFault, Discomfort, Jog, JogKeepalive],
+    Field(discriminator="command"),
+]
+
+RefusalCode = Literal[
+    "invalid_request",  # the payload is not a valid command (reason has pydantic's message)
+    "wrong_state",  # not allowed in the device's or the job's current state
+    "job_active",  # a job is already queued/running/held on this device
+    "no_job",  # hold/resume/cancel with no job
+    "routine_error",  # the routine does not parse/compile
+    "out_of_limits",  # the routine or jog target breaks the limits
+    "not_connected",  # no device on the link
+    "device_rejected",  # the device refused it (reason names RejectReason)
+    "timeout",  # no answer in time (set by the client, never sent by the gateway)
+    "internal_error",
+]
+
+
+class CommandReply(_Model):
+    """``accepted``, or ``refused`` with a machine code and a sentence for people."""
+
+    command: str  # the command's name, echoed ("unknown" if it did not parse)
+    status: Literal["accepted", "refused"]
+    refusal: RefusalCode | None = None
+    reason: str | None = None
+    request_id: str | None = None
+    job_id: str | None = None  # start_job: the job's id; others: the job acted on
+    device_id: str = ""
+    detail: dict[str, Any] = Field(default_factory=dict)  # e.g. {"errors": [...]} for routine_error
+
+    @property
+    def accepted(self) -> bool:
+        return self.status == "accepted"
+
+    @classmethod
+    def accept(cls, request: Any, **fields: Any) -> "CommandReply":
+        return cls(
+            command=getattr(request, "command", "unknown"),
+            status="accepted",
+            request_id=getattr(request, "request_id", None),
+            **fields,
+        )
+
+    @classmethod
+    def refuse(cls, request: Any, refusal: RefusalCode, reason: str, **fields: Any) -> "CommandReply":
+        return cls(
+            command=getattr(request, "command", "unknown") if request is not None else "unknown",
+            status="refused",
+            refusal=refusal,
+            reason=reason,
+            request_id=getattr(request, "request_id", None),
+            **fields,
+        )
+
+
+# --------------------------------------------------------------------------
+# history: queryable ``rehap/<id>/history`` (backfill)
+
+Record = Annotated[Union[State, Event, JobProgress], Field(discriminator="topic")]
+
+MAX_HISTORY_LIMIT = 10_000
+
+
+class HistoryQuery(_Model):
+    """Records with ``after_seq < seq <= until_seq`` (oldest first), at most ``limit``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    after_seq: int = Field(default=0, ge=0)
+    until_seq: int | None = Field(default=None, ge=0)
+    limit: int = Field(default=2000, ge=1, le=MAX_HISTORY_LIMIT)
+    topics: list[Literal["state", "event", "job"]] | None = None  # None = all three
+    job_id: str | None = None  # only records made during this job
+
+
+class HistoryReply(_Model):
+    device_id: str
+    api_version: int = API_VERSION
+    records: list[Record] = Field(default_factory=list)
+    first_seq: int = 0  # oldest seq still retained (0 = nothing recorded)
+    last_seq: int = 0  # newest seq recorded
+    more: bool = False  # the limit cut the answer: ask again after records[-1].seq
+    error: str | None = None  # the query was invalid (records is then empty)
+
+
+# --------------------------------------------------------------------------
+# parsing
+
+_EVENT_ADAPTER: TypeAdapter[Any] = TypeAdapter(Event)
+_COMMAND_ADAPTER: TypeAdapter[Any] = TypeAdapter(Command)
+_RECORD_ADAPTER: TypeAdapter[Any] = TypeAdapter(Record)
+
+
+def parse_event(data: bytes | str) -> Any:
+    """JSON -> the right event class."""
+    return _EVENT_ADAPTER.validate_json(data)
+
+
+def parse_command(data: bytes | str) -> Any:
+    """JSON -> the right command class; raises pydantic.ValidationError."""
+    return _COMMAND_ADAPTER.validate_json(data)
+
+
+def parse_record(data: bytes | str | dict[str, Any]) -> Any:
+    """JSON (or a dict) -> State, an event, or JobProgress."""
+    if isinstance(data, dict):
+        return _RECORD_ADAPTER.validate_python(data)
+    return _RECORD_ADAPTER.validate_json(data)

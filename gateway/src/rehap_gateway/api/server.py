@@ -1,0 +1,309 @@
+"""Serves one device's gateway service on Zenoh (the keys of ``keys.py``).
+
+- every message the service emits (State, an event, JobProgress) is stamped
+  and recorded by the :class:`~rehap_gateway.recording.Recorder`, then put on
+  ``state`` / ``event`` / ``job``, reliable, with congestion *drop*: the
+  puts run on the device loop, and a slow or stuck subscriber must never
+  stall it (heartbeats, supervision). Nothing is lost for all that: it is
+  recorded first, a drop shows as a jump in ``seq``, and the client refills
+  it from history. Events go at a higher priority than state;
+- the ``cmd`` queryable parses a :class:`~.models.Command`, awaits the
+  service's ``command()`` on the service's event loop and replies with a
+  :class:`~.models.CommandReply` (a payload that is not a command is refused
+  with ``invalid_request``; the service taking longer than
+  ``command_timeout_s`` with ``internal_error``). Every command and its
+  answer is recorded as a ``command`` event;
+- the ``history`` queryable answers a :class:`~.models.HistoryQuery` with a
+  :class:`~.models.HistoryReply` from the recording;
+- the liveliness token ``alive`` is held from :meth:`start` to :meth:`close`.
+
+The server runs inside the service's asyncio loop: call :meth:`start` from
+a coroutine. Zenoh calls the queryables on its own threads; they never
+touch the service directly, only through ``run_coroutine_threadsafe``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import inspect
+import json
+import logging
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any, AsyncIterator, Callable, Protocol
+from urllib.parse import parse_qsl
+
+import zenoh
+from pydantic import ValidationError
+
+from ..recording import Recorder
+from .keys import DeviceKeys
+from .models import (
+    CommandEvent,
+    CommandReply,
+    HistoryQuery,
+    HistoryReply,
+    parse_command,
+)
+from .zenoh_config import ZenohSettings, build_config
+
+__all__ = ["DeviceService", "GatewayServer", "serve"]
+
+log = logging.getLogger(__name__)
+_JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+class DeviceService(Protocol):
+    """What the server needs of the device side (``service.GatewayService``)."""
+
+    async def command(self, request: Any) -> CommandReply: ...
+
+    def subscribe(self, listener: Callable[[Any], Any]) -> Any: ...
+
+
+class _Counter:
+    """Stamps seq when the server runs without a recording (tests, tools)."""
+
+    def __init__(self, device_id: str) -> None:
+        self.device_id = device_id
+        self.last_seq = 0
+
+    def record(self, message: Any) -> tuple[Any, bytes]:
+        self.last_seq += 1
+        message.seq, message.device_id = self.last_seq, self.device_id
+        return message, message.model_dump_json().encode()
+
+
+class GatewayServer:
+    def __init__(
+        self,
+        service: DeviceService,
+        session: zenoh.Session,
+        device_id: str,
+        *,
+        recorder: Recorder | None = None,
+        command_timeout_s: float = 5.0,
+    ) -> None:
+        self.service = service
+        self.session = session
+        self.keys = DeviceKeys(device_id)
+        self.device_id = device_id
+        self.recorder = recorder
+        self._stamp = recorder if recorder is not None else _Counter(device_id)
+        self.command_timeout_s = command_timeout_s
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._declared: list[Any] = []
+        self._unsubscribe: Any = None
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self.published = 0
+        self.closed = False
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def start(self) -> "GatewayServer":
+        self._loop = asyncio.get_running_loop()
+        reliable = zenoh.Reliability.RELIABLE
+        self._publishers = {
+            "state": self.session.declare_publisher(
+                self.keys.state, encoding=_JSON, reliability=reliable,
+                congestion_control=zenoh.CongestionControl.DROP, express=True,
+            ),
+            "event": self.session.declare_publisher(
+                self.keys.event, encoding=_JSON, reliability=reliable,
+                congestion_control=zenoh.CongestionControl.DROP, express=True,
+                priority=zenoh.Priority.INTERACTIVE_HIGH,
+            ),
+            "job": self.session.declare_publisher(
+                self.keys.job, encoding=_JSON, reliability=reliable,
+                congestion_control=zenoh.CongestionControl.DROP, express=True,
+            ),
+        }
+        self._declared.extend(self._publishers.values())
+        self._declared.append(self.session.declare_queryable(self.keys.cmd, self._on_cmd_query, complete=True))
+        self._declared.append(self.session.declare_queryable(self.keys.history, self._on_history_query, complete=True))
+        unsubscribe = self.service.subscribe(self.publish)
+        if inspect.isawaitable(unsubscribe):
+            unsubscribe = await unsubscribe
+        self._unsubscribe = unsubscribe
+        # the token last: presence means "ready to answer"
+        self._declared.append(self.session.liveliness().declare_token(self.keys.alive))
+        return self
+
+    async def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        unsubscribe = self._unsubscribe
+        if callable(unsubscribe):
+            result = unsubscribe()
+            if inspect.isawaitable(result):
+                await result
+        elif unsubscribe is not None and hasattr(unsubscribe, "close"):
+            unsubscribe.close()
+        for entity in reversed(self._declared):  # token first: absent before deaf
+            try:
+                entity.undeclare()
+            except Exception:  # the session may already be closed
+                log.debug("undeclare failed", exc_info=True)
+        self._declared.clear()
+
+    # ------------------------------------------------------------------ publishing
+
+    def publish(self, message: Any) -> None:
+        """The service's listener: record, then put on the message's topic."""
+        if self.closed:
+            return
+        topic = getattr(message, "topic", None)
+        publisher = self._publishers.get(topic)  # type: ignore[arg-type]
+        if publisher is None:
+            log.warning("not published: %r has no known topic", type(message).__name__)
+            return
+        _, payload = self._stamp.record(message)
+        publisher.put(payload)
+        self.published += 1
+
+    # ------------------------------------------------------------------ cmd
+
+    def _on_cmd_query(self, query: zenoh.Query) -> None:
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            request = parse_command(raw)
+        except ValidationError as error:
+            self._reply(query, CommandReply.refuse(_name_of(raw), "invalid_request", _short_error(error)))
+            return
+        loop = self._loop
+        if loop is None or loop.is_closed() or self.closed:
+            self._reply(query, CommandReply.refuse(request, "internal_error", "the gateway is shutting down"))
+            return
+        try:
+            asyncio.run_coroutine_threadsafe(self._run_command(query, request), loop)
+        except RuntimeError:
+            self._reply(query, CommandReply.refuse(request, "internal_error", "the gateway is shutting down"))
+
+    async def _run_command(self, query: zenoh.Query, request: Any) -> None:
+        try:
+            reply = await asyncio.wait_for(self.service.command(request), self.command_timeout_s)
+            if not isinstance(reply, CommandReply):
+                reply = CommandReply.model_validate(reply)
+        except asyncio.TimeoutError:
+            reply = CommandReply.refuse(
+                request, "internal_error", f"the gateway did not finish {request.command} in {self.command_timeout_s:g} s"
+            )
+        except Exception as error:  # a bug in the service must still answer, and say so
+            log.exception("command %s failed", request.command)
+            reply = CommandReply.refuse(request, "internal_error", f"{type(error).__name__}: {error}")
+        if reply.request_id is None and request.request_id is not None:
+            reply = reply.model_copy(update={"request_id": request.request_id})
+        reply = reply.model_copy(update={"device_id": self.device_id})
+        # The reply travels with the query's QoS (reliable, block): send it
+        # off the device loop so a congested requester cannot stall it.
+        asyncio.get_running_loop().run_in_executor(None, self._reply, query, reply)
+        self.publish(
+            CommandEvent(
+                command=request.command, status=reply.status, refusal=reply.refusal, reason=reply.reason,
+                request_id=reply.request_id, issued_by=request.issued_by, job_id=reply.job_id,
+                message=f"{request.command} {reply.status}" + (f": {reply.reason}" if reply.reason else ""),
+            )
+        )
+
+    def _reply(self, query: zenoh.Query, reply: CommandReply) -> None:
+        if not reply.device_id:
+            reply = reply.model_copy(update={"device_id": self.device_id})
+        try:
+            query.reply(self.keys.cmd, reply.model_dump_json().encode(), encoding=_JSON)
+        except Exception:
+            log.warning("could not reply to %s", reply.command, exc_info=True)
+        finally:
+            query.drop()  # sends the final answer now, not when Python collects it
+
+    # ------------------------------------------------------------------ history
+
+    def _on_history_query(self, query: zenoh.Query) -> None:
+        try:
+            try:
+                request = _history_query(query)
+            except (ValidationError, ValueError) as error:
+                reply = HistoryReply(device_id=self.device_id, error=_short_error(error))
+                query.reply(self.keys.history, reply.model_dump_json().encode(), encoding=_JSON)
+                return
+            query.reply(self.keys.history, self.history_json(request), encoding=_JSON)
+        except Exception:
+            log.warning("history query failed", exc_info=True)
+        finally:
+            query.drop()
+
+    def history_json(self, request: HistoryQuery) -> bytes:
+        """The HistoryReply's JSON, records spliced in as recorded (no re-parse)."""
+        if self.recorder is None:
+            reply = HistoryReply(device_id=self.device_id, error="this gateway keeps no recording (--db)")
+            return reply.model_dump_json().encode()
+        page = self.recorder.read(
+            request.after_seq, until_seq=request.until_seq, limit=request.limit,
+            topics=request.topics, job_id=request.job_id,
+        )
+        head = HistoryReply(device_id=self.device_id, first_seq=page.first_seq, last_seq=page.last_seq, more=page.more)
+        text = head.model_dump_json()
+        marker = '"records":[]'
+        assert marker in text
+        return text.replace(marker, '"records":[' + ",".join(page.payloads) + "]", 1).encode()
+
+
+def _history_query(query: zenoh.Query) -> HistoryQuery:
+    if query.payload is not None and len(query.payload.to_bytes()) > 0:
+        return HistoryQuery.model_validate_json(query.payload.to_bytes())
+    params = dict(parse_qsl(str(query.parameters).replace(";", "&")))
+    if "topics" in params:
+        params["topics"] = params["topics"].split(",")  # type: ignore[assignment]
+    return HistoryQuery.model_validate(params, strict=False)
+
+
+def _name_of(raw: bytes) -> Any:
+    class _Named:
+        command = "unknown"
+        request_id = None
+
+    named = _Named()
+    try:
+        data = json.loads(raw)
+        if isinstance(data, dict):
+            named.command = str(data.get("command", "unknown"))
+            named.request_id = data.get("request_id") if isinstance(data.get("request_id"), str) else None
+    except ValueError:
+        pass
+    return named
+
+
+def _short_error(error: Exception) -> str:
+    if isinstance(error, ValidationError):
+        parts = []
+        for item in error.errors()[:5]:
+            where = ".".join(str(x) for x in item.get("loc", ())) or "payload"
+            parts.append(f"{where}: {item.get('msg')}")
+        return "; ".join(parts)
+    return str(error)
+
+
+@asynccontextmanager
+async def serve(
+    service: DeviceService,
+    device_id: str,
+    *,
+    settings: ZenohSettings | None = None,
+    db_path: str | Path | None = None,
+    recorder: Recorder | None = None,
+) -> AsyncIterator[GatewayServer]:
+    """Open a session (from ``settings``), a recording (at ``db_path``) and
+    serve ``service`` until the block exits; everything is closed after."""
+    own_recorder = recorder is None and db_path is not None
+    if own_recorder:
+        recorder = Recorder(db_path, device_id=device_id)  # type: ignore[arg-type]
+    session = zenoh.open(build_config(settings))
+    server = GatewayServer(service, session, device_id, recorder=recorder)
+    try:
+        await server.start()
+        yield server
+    finally:
+        await server.close()
+        session.close()
+        if own_recorder and recorder is not None:
+            recorder.close()

@@ -1,0 +1,362 @@
+"""The serial link to one device: a pyserial port, the frame decoder and the
+host's reliable sender, glued to an asyncio loop.
+
+:class:`SerialTransport` opens any pyserial URL (``/dev/serial/by-id/…``,
+``/dev/ttyACM0``, a pty path, ``socket://127.0.0.1:PORT``) and runs one
+reader thread that hands every chunk it reads to the event loop; writes are
+made from the loop (they are a few dozen bytes at a time). It refuses to
+open a port at **1200 baud**: on an Arduino Due, opening the native port at
+1200 baud and closing it erases the flash (the bootloader's "1200 bps
+touch"), and nothing in this gateway has a reason to do it.
+
+:class:`DeviceLink` puts the protocol package on top (device/PROTOCOL.md):
+bytes read → :class:`FrameDecoder` → every good frame to
+:meth:`HostSender.on_frame` (every device frame also acknowledges) and its
+message to the listener; commands go through :meth:`DeviceLink.submit`
+into the sender's window; a timer task calls :meth:`HostSender.poll` at its
+next deadline (retransmission, host heartbeat). Time is the loop's
+monotonic clock in milliseconds. Opening a session (identify) and deciding
+what to do with what the device says belong to ``connection.py``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import select
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import serial
+from serial.urlhandler.protocol_socket import Serial as _SOCKET_SERIAL
+
+from .protocol import (
+    DecodeError,
+    DeviceMessage,
+    FrameDecoder,
+    HostHeartbeat,
+    HostMessage,
+    MAX_FRAME_BYTES,
+    HostSender,
+    StateReport,
+    SYNC,
+    decode_frame,
+    encode_frame,
+)
+
+__all__ = ["DEFAULT_BAUDRATE", "FORBIDDEN_BAUDRATE", "DeviceLink", "LinkClosed", "LinkError", "SerialTransport", "monotonic_ms"]
+
+log = logging.getLogger(__name__)
+
+#: USB CDC ignores the rate; a real UART would use it. Never 1200 (see above).
+DEFAULT_BAUDRATE = 115200
+FORBIDDEN_BAUDRATE = 1200
+_READ_CHUNK = 4096
+_READ_TIMEOUT_S = 0.02  # the reader thread's wake-up, so close() is prompt (reads themselves never wait)
+_WRITE_TIMEOUT_S = 0.25
+_POLL_S = 0.025
+NOISY_HOLD_MS = 3000  # a line that corrupted a frame counts as noisy this long
+KEEPALIVE_MS = 80  # nothing written this long: a duplicate heartbeat (see DeviceLink._keep_alive)
+
+
+def monotonic_ms() -> int:
+    return time.monotonic_ns() // 1_000_000
+
+
+class LinkError(Exception):
+    """The port cannot be opened or used (with the reason)."""
+
+
+class LinkClosed(LinkError):
+    """The port went away (device unplugged, simulator stopped) or was closed."""
+
+
+class SerialTransport:
+    """A pyserial port with a reader thread. ``on_data(bytes)`` and
+    ``on_closed(reason)`` are called in the event loop's thread;
+    ``on_closed`` exactly once, whoever closes."""
+
+    def __init__(self, port: serial.SerialBase, loop: asyncio.AbstractEventLoop,
+                 on_data: Callable[[bytes], None], on_closed: Callable[[str], None]) -> None:
+        self._port = port
+        self._loop = loop
+        self._on_data = on_data
+        self._on_closed = on_closed
+        self._closing = threading.Event()
+        self._closed_reported = False
+        self.url = port.portstr
+        self.bytes_read = 0
+        self.bytes_written = 0
+        self._thread = threading.Thread(target=self._read_loop, name=f"rehap-link-reader {self.url}", daemon=True)
+        self._thread.start()
+
+    @classmethod
+    async def open(cls, url: str, on_data: Callable[[bytes], None], on_closed: Callable[[str], None], *,
+                   baudrate: int = DEFAULT_BAUDRATE) -> "SerialTransport":
+        """Opens ``url`` (off the loop: opening may block) or raises LinkError."""
+        port = await asyncio.get_running_loop().run_in_executor(None, open_port, url, baudrate)
+        return cls(port, asyncio.get_running_loop(), on_data, on_closed)
+
+    @property
+    def is_open(self) -> bool:
+        return not self._closing.is_set()
+
+    def write(self, data: bytes) -> None:
+        """Writes now, from the loop; a failed write closes the transport."""
+        if not data or self._closing.is_set():
+            return
+        try:
+            self._port.write(data)
+            self.bytes_written += len(data)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            self._report_closed(f"write failed: {exc}")
+            self.close()
+
+    def close(self) -> None:
+        """Closes at once for the loop; the port itself is closed on a
+        helper thread (pyserial's socket close sleeps 0.3 s)."""
+        if self._closing.is_set():
+            return
+        self._closing.set()
+        self._report_closed("closed by the gateway")
+        threading.Thread(target=_close_quietly, args=(self._port,), name="rehap-link-close", daemon=True).start()
+
+    def _report_closed(self, reason: str) -> None:
+        def report() -> None:
+            if not self._closed_reported:
+                self._closed_reported = True
+                self._on_closed(reason)
+
+        try:
+            if threading.current_thread() is self._thread:
+                self._loop.call_soon_threadsafe(report)
+            else:
+                report()
+        except RuntimeError:  # the loop is closed: nobody to tell
+            pass
+
+    def _read_loop(self) -> None:
+        port = self._port
+        try:
+            fd = port.fileno()  # pty, tty and socket:// have one: wait on it, then read all there is
+        except Exception:  # noqa: BLE001 - loop://, spy:// and the like: poll instead
+            fd = None
+        while not self._closing.is_set():
+            try:
+                if fd is not None:
+                    ready, _, _ = select.select([fd], [], [], _READ_TIMEOUT_S)
+                    if not ready:
+                        continue
+                    data = port.read(_READ_CHUNK)  # timeout 0: what is there, at once
+                    if not data and isinstance(port, _SOCKET_SERIAL):
+                        raise serial.SerialException("socket disconnected")
+                else:
+                    data = port.read(max(1, min(_READ_CHUNK, port.in_waiting)))
+                    if not data:
+                        time.sleep(_READ_TIMEOUT_S / 4)
+            except (serial.SerialException, OSError, TypeError, AttributeError, ValueError) as exc:
+                # TypeError/AttributeError/ValueError: pyserial's handles vanish
+                # under a concurrent close(); the port is gone either way.
+                if not self._closing.is_set():
+                    self._closing.set()
+                    self._report_closed(str(exc) if str(exc).startswith("read failed") else f"read failed: {exc}")
+                    _close_quietly(port)
+                return
+            if data:
+                self.bytes_read += len(data)
+                try:
+                    self._loop.call_soon_threadsafe(self._on_data, bytes(data))
+                except RuntimeError:
+                    return
+
+
+def _close_quietly(port: serial.SerialBase) -> None:
+    try:
+        port.close()
+    except Exception:  # noqa: BLE001 - closing a dead port may fail any way
+        pass
+
+
+def open_port(url: str, baudrate: int = DEFAULT_BAUDRATE) -> serial.SerialBase:
+    """The pyserial port for ``url``, opened at ``baudrate``. Refuses 1200
+    baud however it is asked for (the argument or a URL option), checking
+    before the port is ever opened."""
+    if baudrate == FORBIDDEN_BAUDRATE:
+        raise LinkError("refusing to open a port at 1200 baud: on an Arduino Due that erases the firmware")
+    try:
+        port = serial.serial_for_url(url, baudrate=baudrate, timeout=0,
+                                     write_timeout=_WRITE_TIMEOUT_S, do_not_open=True)
+    except (serial.SerialException, ValueError, OSError) as exc:
+        raise LinkError(f"cannot use {url!r}: {exc}") from None
+    if port.baudrate == FORBIDDEN_BAUDRATE:
+        raise LinkError(f"refusing to open {url!r} at 1200 baud: on an Arduino Due that erases the firmware")
+    try:
+        port.open()
+    except (serial.SerialException, ValueError, OSError) as exc:
+        raise LinkError(f"cannot open {url!r}: {exc}") from None
+    if port.baudrate == FORBIDDEN_BAUDRATE:  # a handler that changed it while opening
+        port.close()
+        raise LinkError(f"{url!r} opened at 1200 baud: closed at once")
+    return port
+
+
+@dataclass(slots=True)
+class DeviceLinkCounters:
+    messages: int = 0
+    undecodable: int = 0  # good CRC, not a valid device message (PROTOCOL §9)
+    keepalives: int = 0  # duplicate heartbeats written while the window was stalled
+    padding_bytes: int = 0  # filler written on a noisy line
+
+
+class DeviceLink:
+    """One open port speaking the protocol. ``on_message(message, now_ms)``
+    gets every decoded device message (after the sender has seen its
+    frame, so acknowledgements are already counted); ``on_closed(reason)``
+    once when the port goes away."""
+
+    def __init__(self, on_message: Callable[[DeviceMessage, int], None], on_closed: Callable[[str], None], *,
+                 clock: Callable[[], int] = monotonic_ms) -> None:
+        self._on_message = on_message
+        self._on_closed = on_closed
+        self._clock = clock
+        self.decoder = FrameDecoder()
+        self.sender = HostSender()
+        self.counters = DeviceLinkCounters()
+        self.transport: SerialTransport | None = None
+        self._timer: asyncio.Task | None = None
+        self._wake = asyncio.Event()
+        self.last_rx_ms: int | None = None  # last good device frame
+        self.opened_ms = clock()
+        self._last_tx_ms = self.opened_ms
+        self._noisy_until_ms = 0  # a bad frame was seen by either end recently
+        self._device_bad_frames: int | None = None
+        self._host_errors = 0
+        self._closed = False
+
+    async def open(self, url: str, *, baudrate: int = DEFAULT_BAUDRATE) -> None:
+        self.transport = await SerialTransport.open(url, self._on_data, self._transport_closed, baudrate=baudrate)
+        self.opened_ms = self._clock()
+        self._timer = asyncio.get_running_loop().create_task(self._poll_loop(), name=f"rehap-link-timer {url}")
+
+    @property
+    def is_open(self) -> bool:
+        return not self._closed and self.transport is not None and self.transport.is_open
+
+    def start_session(self) -> None:
+        """Random first seq, a sync byte and identify_request alone (§5.3).
+        Whatever was in flight is forgotten and never resent."""
+        dropped = self.sender.start_session(self._clock())
+        if dropped:
+            log.warning("new session: %d unacknowledged command(s) dropped, not resent", len(dropped))
+        self._flush()
+
+    def submit(self, message: HostMessage) -> int:
+        """Queues a command; returns its ticket (see :meth:`acknowledged`)."""
+        if not self.is_open:
+            raise LinkClosed("the link is closed")
+        ticket = self.sender.submit(message, self._clock())
+        self._flush()
+        return ticket
+
+    def acknowledged(self, ticket: int) -> bool:
+        return ticket <= self.sender.acknowledged_through
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+        else:
+            self._transport_closed("closed by the gateway")
+
+    # ------------------------------------------------------------ inside
+
+    def _flush(self) -> None:
+        data = self.sender.data_to_send()
+        if data and self.transport is not None:
+            self._last_tx_ms = self._clock()
+            self.transport.write(data)
+        self._wake.set()
+
+    def _on_data(self, data: bytes) -> None:
+        if self._closed:
+            return
+        now = self._clock()
+        frames = self.decoder.feed(data)
+        if self.decoder.counters.errors != self._host_errors:
+            self._host_errors = self.decoder.counters.errors
+            self._noisy_until_ms = now + NOISY_HOLD_MS
+        for frame in frames:
+            self.last_rx_ms = now
+            self.sender.on_frame(frame, now)
+            try:
+                message = decode_frame(frame)
+            except DecodeError:
+                self.counters.undecodable += 1
+                continue
+            if not isinstance(message, DeviceMessage):
+                self.counters.undecodable += 1
+                continue
+            self.counters.messages += 1
+            if isinstance(message, StateReport):
+                if self._device_bad_frames is not None and message.bad_frames != self._device_bad_frames:
+                    self._noisy_until_ms = now + NOISY_HOLD_MS
+                self._device_bad_frames = message.bad_frames
+            try:
+                self._on_message(message, now)
+            except Exception:  # noqa: BLE001 - a listener's bug must not kill the link
+                log.exception("device message listener failed on %s", message.NAME)
+        self._flush()
+
+    def _transport_closed(self, reason: str) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._timer is not None:
+            self._timer.cancel()
+        self._on_closed(reason)
+
+    async def _poll_loop(self) -> None:
+        while not self._closed:
+            deadline = self.sender.next_deadline_ms()
+            now = self._clock()
+            delay_s = _POLL_S if deadline is None else max(0.0, min(_POLL_S, (deadline - now) / 1000))
+            self._wake.clear()
+            try:
+                async with asyncio.timeout(delay_s):
+                    await self._wake.wait()
+            except TimeoutError:
+                pass
+            if self._closed:
+                return
+            now = self._clock()
+            self.sender.poll(now)
+            self._keep_alive(now)
+            self._flush()
+            self._wake.clear()
+
+    def _keep_alive(self, now: int) -> None:
+        """The device holds after 300 ms without a good host frame. The
+        sender heartbeats every 100 ms, but not while its window is full:
+        on a noisy line a lost frame can stall the window for several
+        doubled RTOs, and the device would hold a healthy job. So when
+        nothing was written for :data:`KEEPALIVE_MS`, write a heartbeat
+        numbered 64 *behind* the window: the device takes it as a duplicate
+        (acks it again, delivers nothing, PROTOCOL §5.2), which proves the
+        host alive without touching the sender's sequence or window."""
+        sender = self.sender
+        if not sender.is_open or now - self._last_tx_ms < KEEPALIVE_MS or self.transport is None:
+            return
+        base = (sender.next_seq - sender.in_flight) & 0xFF
+        frame = encode_frame((base - 64) & 0xFF, HostHeartbeat(host_time_ms=now & 0xFFFFFFFF).encode())
+        self._last_tx_ms = now
+        self.counters.keepalives += 1
+        padding = b""
+        if self._noisy_until_ms > now:
+            # A corrupted length byte makes the device's decoder wait for up
+            # to 120 bytes before it rescans (PROTOCOL §2.3); at heartbeat
+            # rates that is most of a second of "silence". Filler completes
+            # such a candidate at once; good frames after it are found.
+            padding = bytes([SYNC]) * MAX_FRAME_BYTES
+            self.counters.padding_bytes += len(padding)
+        self.transport.write(bytes([SYNC]) + frame + padding)

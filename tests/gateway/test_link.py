@@ -1,0 +1,91 @@
+"""The serial link without a device: 1200 baud is refused before any port
+is opened, bytes flow both ways through a pyserial URL, and the link's
+keep-alive is a heartbeat numbered behind the window (a duplicate to the
+device, PROTOCOL §5.2) with filler on a noisy line."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from conftest import run_async
+
+from rehap_gateway.link import KEEPALIVE_MS, DeviceLink, LinkError, SerialTransport, open_port
+from rehap_gateway.protocol import MAX_FRAME_BYTES, SYNC, FrameDecoder, HostHeartbeat, decode_frame
+
+
+@pytest.mark.parametrize("url", ["/dev/null", "loop://", "socket://127.0.0.1:9"])
+def test_1200_baud_is_refused_before_the_port_is_opened(url):
+    with pytest.raises(LinkError, match="1200 baud"):
+        open_port(url, baudrate=1200)
+
+
+def test_a_port_that_cannot_be_opened_is_a_link_error():
+    with pytest.raises(LinkError, match="cannot open"):
+        open_port("/dev/rehap-no-such-port")
+
+
+def test_bytes_flow_through_a_pyserial_url_and_close_is_reported_once():
+    async def main():
+        got, closed = bytearray(), []
+        transport = await SerialTransport.open("loop://", got.extend, closed.append)
+        transport.write(b"\x7e\x06\x00\x01")
+        async with asyncio.timeout(2):
+            while len(got) < 4:
+                await asyncio.sleep(0.005)
+        transport.close()
+        transport.close()
+        await asyncio.sleep(0.05)
+        assert bytes(got) == b"\x7e\x06\x00\x01"
+        assert closed == ["closed by the gateway"]
+        assert not transport.is_open
+
+    run_async(main(), 5)
+
+
+class _FakeTransport:
+    def __init__(self):
+        self.written = bytearray()
+        self.is_open = True
+
+    def write(self, data):
+        self.written += data
+
+
+def _open_link(now):
+    link = DeviceLink(lambda m, t: None, lambda r: None, clock=lambda: now[0])
+    link.transport = _FakeTransport()
+    link.sender.start_session(now[0], first_seq=10)
+    link.sender.data_to_send()
+    # the device answers the identify: the session is open, next seq 11
+    link.sender.on_device_frame(11, 0x82, now[0])
+    return link
+
+
+def test_keepalive_is_a_heartbeat_64_behind_the_window_only_after_silence():
+    now = [1000]
+    link = _open_link(now)
+    link._last_tx_ms = now[0]
+    link._keep_alive(now[0] + KEEPALIVE_MS - 1)
+    assert not link.transport.written
+    now[0] += KEEPALIVE_MS
+    link._keep_alive(now[0])
+    data = bytes(link.transport.written)
+    assert data[0] == SYNC
+    frames = FrameDecoder().feed(data)
+    assert len(frames) == 1 and frames[0].seq == (11 - 64) & 0xFF
+    assert isinstance(decode_frame(frames[0]), HostHeartbeat)
+    assert link.sender.next_seq == 11 and link.sender.in_flight == 0, "the sender's numbering is untouched"
+    assert len(data) < 20, "no filler on a clean line"
+
+
+def test_keepalive_adds_filler_on_a_noisy_line():
+    now = [1000]
+    link = _open_link(now)
+    link._noisy_until_ms = now[0] + 10_000
+    now[0] += KEEPALIVE_MS
+    link._keep_alive(now[0])
+    data = bytes(link.transport.written)
+    assert data.endswith(bytes([SYNC]) * MAX_FRAME_BYTES)
+    assert link.counters.padding_bytes == MAX_FRAME_BYTES

@@ -1,0 +1,118 @@
+"""The whole gateway against rehap-sim over TCP: `rehap gateway` in its own process,
+clients and a late monitor in others, everything on 127.0.0.1.
+
+Skipped when no rehap-sim binary is found ($REHAP_SIM, build/device/rehap-sim
+as `make test` builds it, or the places conftest.py names).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rehap_gateway.api.client import GatewayClient, list_devices
+from rehap_gateway.api.models import Resume, StartJob
+from rehap_gateway.api.zenoh_config import ZenohSettings
+from rehap_routines.limits import DEFAULT_LIMITS
+
+from test_zenoh_helpers import endpoint, free_port, wait_for
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _find_sim() -> str | None:
+    """$REHAP_SIM, else the places conftest.py's sim fixtures look."""
+    if os.environ.get("REHAP_SIM"):
+        return os.environ["REHAP_SIM"]
+    candidates = [ROOT / "build/device/rehap-sim", *sorted((ROOT / "build").glob("**/rehap-sim")),
+                  Path("/tmp/build-gw/rehap-sim"), Path("/tmp/build-sim/rehap-sim")]
+    for candidate in candidates:
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return str(candidate)
+    return None
+
+
+SIM = _find_sim()
+pytestmark = pytest.mark.skipif(SIM is None, reason="no rehap-sim binary (set REHAP_SIM or build the rehap-sim target)")
+
+
+@pytest.fixture
+def stack(tmp_path):
+    sim_port, zenoh_port = free_port(), free_port()
+    procs: list[subprocess.Popen] = []
+    client = None
+    try:  # everything started is stopped, whatever fails on the way
+        procs.append(subprocess.Popen([SIM, "--tcp", f"127.0.0.1:{sim_port}"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        time.sleep(0.5)
+        gateway = subprocess.Popen(
+            [sys.executable, "-m", "rehap_gateway.cli", "gateway", "--serial", f"socket://127.0.0.1:{sim_port}",
+             "--device-id", "sim-rig", "--listen", endpoint(zenoh_port), "--db", str(tmp_path / "gw.db")],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )
+        procs.append(gateway)
+        client = GatewayClient.open("sim-rig", ZenohSettings.for_client([endpoint(zenoh_port)]), connect_timeout_s=15)
+        assert wait_for(lambda: client.present(timeout_s=0.5), timeout_s=15), "the gateway never became present"
+        seen = []
+        first = client.on_state(seen.append)
+        assert wait_for(lambda: len(seen) > 10, timeout_s=15), "no state from the device"
+        first.close()
+        yield client, zenoh_port, gateway
+    finally:
+        if client is not None:
+            client.close()
+        for proc in reversed(procs):
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(5)
+
+
+def test_state_flows_at_the_report_rate_and_commands_get_typed_replies(stack) -> None:
+    client, _, _ = stack
+    assert "sim-rig" in list_devices(client.session)
+    states = []
+    client.on_state(states.append)
+    time.sleep(2.0)
+    n = len(states)
+    assert 150 <= n <= 230, f"{n} states in 2 s"
+    seqs = [s.seq for s in states]
+    assert seqs == sorted(seqs)
+    refused = client.command(Resume(), timeout_s=5)
+    assert refused.status == "refused" and refused.reason
+    too_fast = client.command(StartJob(routine="t0.5a40b40", limits=DEFAULT_LIMITS), timeout_s=5)
+    assert too_fast.refusal == "routine_error" and "too fast" in too_fast.reason
+
+
+def test_a_monitor_joining_mid_run_gets_the_earlier_part_by_backfill_with_no_gap(stack) -> None:
+    # --since 0: everything the gateway recorded, then live. (The default
+    # backfill, from the current job's start, is covered against a fake
+    # service in test_monitor.py; here the job's outcome is the device's.)
+    client, zenoh_port, _ = stack
+    reply = client.command(StartJob(routine="t4a10b10\nt4a0b0", limits=DEFAULT_LIMITS, job_id="sim-job"), timeout_s=5)
+    assert reply.accepted, reply.reason
+    time.sleep(1.5)  # the run is under way
+    monitor = subprocess.run(
+        [sys.executable, "-m", "rehap_gateway.cli", "monitor", "sim-rig", "--json", "--duration", "3", "--since", "0",
+         "--connect", endpoint(zenoh_port)],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert monitor.returncode == 0, monitor.stderr
+    records = [json.loads(line) for line in monitor.stdout.splitlines()]
+    assert not [r for r in records if "gap" in r]
+    assert [r["seq"] for r in records] == list(range(1, len(records) + 1))
+    backfilled = [r for r in records if not r["live"]]
+    assert len(backfilled) > 100 and records[-1]["live"]
+    assert any(r.get("kind") == "command" and r.get("command") == "start_job" for r in backfilled)
+    assert any(r["topic"] == "job" and r["job_id"] == reply.job_id for r in backfilled)
+    progress = [r["progress"] for r in records if r["topic"] == "job"]
+    assert progress == sorted(progress)
