@@ -8,12 +8,12 @@ PACKAGES := routines gateway
 DEVICE_BUILD := build/device
 INSTALLED := $(VENV)/.installed
 
-.PHONY: run test install device test-python test-device firmware-check bench clean
+.PHONY: run test install sim device test-python test-device firmware-check bench clean
 
-run: install
+run: sim
 	@bash tools/run.sh
 
-test: install device
+test: device
 	@ctest --test-dir $(DEVICE_BUILD) --output-on-failure --timeout 300
 	@tools/loopback-only $(PY) -m pytest
 
@@ -25,8 +25,13 @@ $(INSTALLED): constraints.txt requirements-dev.txt $(foreach p,$(PACKAGES),$(p)/
 	@$(PY) -m pip install --quiet --disable-pip-version-check -c constraints.txt -r requirements-dev.txt $(foreach p,$(PACKAGES),-e ./$(p))
 	@touch $@
 
-device:
+# The simulator alone (what `make run` needs), then everything with the tests.
+sim: install
 	@cmake -S device -B $(DEVICE_BUILD) -G Ninja -Wno-dev >/dev/null
+	@cmake --build $(DEVICE_BUILD) --target rehap-sim
+	@ln -sf ../../$(DEVICE_BUILD)/rehap-sim $(VENV)/bin/rehap-sim
+
+device: sim
 	@cmake --build $(DEVICE_BUILD)
 
 firmware-check:
