@@ -12,19 +12,24 @@ inline bool inside_unit(float s) { return is_positive(s) && lt_f(s, 1.0f); }
 
 }  // namespace
 
-float trajectory_shape(float s) {
-  if (!is_positive(s)) return 0.0f;
-  if (ge_f(s, 1.0f)) return 1.0f;
+ShapePoint trajectory_shape_point(float s) {
+  const float u = 1.0f - s;
   const float s2 = s * s;
-  const float s5 = s2 * s2 * s;
+  const float s3 = s2 * s;
+  const float u2 = u * u;
+  const float u4 = u2 * u2;
   // 252 - 1050 s + 1800 s^2 - 1575 s^3 + 700 s^4 - 126 s^5, rewritten in
   // u = 1 - s where every term is positive (see the header): no cancellation.
-  const float u = 1.0f - s;
   const float inner = 1.0f + u * (5.0f + u * (15.0f + u * (35.0f + u * (70.0f + u * 126.0f))));
   // s^5 rounds down while the inner factor rounds up: their product can land
   // one ulp above 1 just before the end. The reference never overshoots.
-  const float shape = s5 * inner;
-  return min_f(shape, 1.0f);
+  return {min_f(s3 * s2 * inner, 1.0f), 1260.0f * (s3 * s) * (u4 * u)};
+}
+
+float trajectory_shape(float s) {
+  if (!is_positive(s)) return 0.0f;
+  if (ge_f(s, 1.0f)) return 1.0f;
+  return trajectory_shape_point(s).shape;
 }
 
 float trajectory_shape_rate(float s) {
@@ -65,18 +70,10 @@ MoveSample Move::sample(float t_s) const {
   const float s = t_s * inv_duration;
   if (!is_positive(s)) return {start_deg, 0.0f, 0.0f};
   const float delta = end_deg - start_deg;
-  const float u = 1.0f - s;
-  const float s2 = s * s;
-  const float s3 = s2 * s;
-  const float u2 = u * u;
-  const float u4 = u2 * u2;
-  const float inner = 1.0f + u * (5.0f + u * (15.0f + u * (35.0f + u * (70.0f + u * 126.0f))));
-  float shape = s3 * s2 * inner;
-  shape = min_f(shape, 1.0f);
-  const float rate = 1260.0f * (s3 * s) * (u4 * u);
-  const float rate2 = 1260.0f * s3 * u4 * (4.0f - 9.0f * s);
+  const ShapePoint point = trajectory_shape_point(s);
   const float delta_per_s = delta * inv_duration;
-  return {delta * shape + start_deg, delta_per_s * rate, delta_per_s * inv_duration * rate2};
+  return {delta * point.shape + start_deg, delta_per_s * point.rate,
+          delta_per_s * inv_duration * trajectory_shape_rate2(s)};
 }
 
 float Move::peak_speed_deg_s() const {

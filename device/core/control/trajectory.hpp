@@ -40,6 +40,15 @@ float trajectory_shape(float s);
 // d shape / ds = 1260 s^4 (1-s)^5; 0 outside (0, 1).
 float trajectory_shape_rate(float s);
 
+// Shape and d shape / ds together, for s strictly inside (0, 1) (callers
+// guard the ends): the one float evaluation of eq. 3 that Move and the
+// device's motion executor share, so they agree to the bit.
+struct ShapePoint {
+  float shape;
+  float rate;
+};
+ShapePoint trajectory_shape_point(float s);
+
 // d^2 shape / ds^2 = 1260 s^3 (1-s)^4 (4 - 9 s); 0 outside (0, 1).
 float trajectory_shape_rate2(float s);
 

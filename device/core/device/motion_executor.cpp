@@ -33,75 +33,29 @@ void sample_link_pair(const float start_deg[hal::kLinkCount], const float end_de
                       float position_deg[hal::kLinkCount], float velocity_deg_s[hal::kLinkCount]) {
   using control::ge_f;
   using control::is_positive;
-  if (!is_positive(duration_s) || ge_f(t_s, duration_s)) {
+  const bool at_end = !is_positive(duration_s) || ge_f(t_s, duration_s);
+  const float s = t_s * inv_duration_s;
+  if (at_end || !is_positive(s)) {
     for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-      position_deg[i] = end_deg[i];
+      position_deg[i] = at_end ? end_deg[i] : start_deg[i];
       velocity_deg_s[i] = 0.0f;
     }
     return;
   }
-  const float inv_duration = inv_duration_s;
-  const float s = t_s * inv_duration;
-  if (!is_positive(s)) {
-    for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-      position_deg[i] = start_deg[i];
-      velocity_deg_s[i] = 0.0f;
-    }
-    return;
-  }
-  const float u = 1.0f - s;
-  const float s2 = s * s;
-  const float s3 = s2 * s;
-  const float u2 = u * u;
-  const float u4 = u2 * u2;
-  const float inner = 1.0f + u * (5.0f + u * (15.0f + u * (35.0f + u * (70.0f + u * 126.0f))));
-  float shape = s3 * s2 * inner;
-  shape = control::min_f(shape, 1.0f);
-  const float rate = 1260.0f * (s3 * s) * (u4 * u);
+  // Both links share the segment's duration: one evaluation of the shape.
+  const control::ShapePoint point = control::trajectory_shape_point(s);
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
     const float delta = end_deg[i] - start_deg[i];
-    const float delta_per_s = delta * inv_duration;
-    position_deg[i] = delta * shape + start_deg[i];
-    velocity_deg_s[i] = delta_per_s * rate;
+    position_deg[i] = delta * point.shape + start_deg[i];
+    velocity_deg_s[i] = delta * inv_duration_s * point.rate;
   }
 }
 
 void sample_link_pair(const float start_deg[hal::kLinkCount], const float end_deg[hal::kLinkCount],
                       float duration_s, float t_s, float position_deg[hal::kLinkCount],
                       float velocity_deg_s[hal::kLinkCount]) {
-  using control::ge_f;
-  using control::is_positive;
-  if (!is_positive(duration_s) || ge_f(t_s, duration_s)) {
-    for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-      position_deg[i] = end_deg[i];
-      velocity_deg_s[i] = 0.0f;
-    }
-    return;
-  }
-  const float inv_duration = 1.0f / duration_s;
-  const float s = t_s * inv_duration;
-  if (!is_positive(s)) {
-    for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-      position_deg[i] = start_deg[i];
-      velocity_deg_s[i] = 0.0f;
-    }
-    return;
-  }
-  const float u = 1.0f - s;
-  const float s2 = s * s;
-  const float s3 = s2 * s;
-  const float u2 = u * u;
-  const float u4 = u2 * u2;
-  const float inner = 1.0f + u * (5.0f + u * (15.0f + u * (35.0f + u * (70.0f + u * 126.0f))));
-  float shape = s3 * s2 * inner;
-  shape = control::min_f(shape, 1.0f);
-  const float rate = 1260.0f * (s3 * s) * (u4 * u);
-  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-    const float delta = end_deg[i] - start_deg[i];
-    const float delta_per_s = delta * inv_duration;
-    position_deg[i] = delta * shape + start_deg[i];
-    velocity_deg_s[i] = delta_per_s * rate;
-  }
+  const float inv_duration_s = control::is_positive(duration_s) ? 1.0f / duration_s : 0.0f;
+  sample_link_pair(start_deg, end_deg, duration_s, inv_duration_s, t_s, position_deg, velocity_deg_s);
 }
 
 void MotionExecutor::set_limits(const safety::LinkLimits soft[hal::kLinkCount]) {
