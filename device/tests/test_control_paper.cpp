@@ -72,6 +72,33 @@ TEST(PaperFuzzyPd, ReschedulesGainsEvery10ms) {
   EXPECT_NE(pd.kp_per_rad(), kp0);
 }
 
+TEST(PaperFuzzyPd, ExternallyScheduledGainsChangeOnlyInScheduleGains) {
+  // The device's fuzzy task drives the gains: update() never touches them.
+  PaperFuzzyPd pd(PaperFuzzyPd::femur_defaults());
+  pd.set_external_schedule(true);
+  pd.schedule_gains();  // no error seen since reset: nothing to schedule
+  EXPECT_FLOAT_EQ(pd.kp_per_rad(), 4.0f);
+  EXPECT_FLOAT_EQ(pd.kv_per_rad_s(), 0.1f);
+  for (int i = 0; i < 20; ++i) {  // 50 ms, five of the standalone grid's slots
+    const float duty = pd.update(at(0.0f, -10.0f), kDt);
+    EXPECT_FLOAT_EQ(pd.kp_per_rad(), 4.0f);
+    EXPECT_FLOAT_EQ(pd.kv_per_rad_s(), 0.1f);
+    if (i > 0) EXPECT_NEAR(duty, 4.0f * 10.0f * kRadPerDeg, 1e-6f);  // de = 0 at rest
+  }
+  pd.schedule_gains();  // the fuzzy task: the latest e (10 deg) and de (0)
+  EXPECT_GT(pd.kp_per_rad(), 4.0f);
+  EXPECT_LT(pd.kp_per_rad(), 8.0f);
+  // The same as the standalone grid's first evaluation on that error.
+  PaperFuzzyPd inline_pd(PaperFuzzyPd::femur_defaults());
+  inline_pd.update(at(0.0f, -10.0f), kDt);
+  EXPECT_FLOAT_EQ(pd.kp_per_rad(), inline_pd.kp_per_rad());
+  EXPECT_FLOAT_EQ(pd.kv_per_rad_s(), inline_pd.kv_per_rad_s());
+  // The flag survives reset(); the gains do not.
+  pd.reset();
+  EXPECT_TRUE(pd.external_schedule());
+  EXPECT_FLOAT_EQ(pd.kp_per_rad(), 4.0f);
+}
+
 TEST(PaperFuzzyPd, SaturatesToFullDuty) {
   PaperFuzzyPd pd(PaperFuzzyPd::femur_defaults());
   EXPECT_FLOAT_EQ(pd.update(at(90.0f, 0.0f), kDt), 1.0f);

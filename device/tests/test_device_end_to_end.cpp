@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <utility>
 
 #include "host_rig.hpp"
 
@@ -104,6 +105,81 @@ TEST_F(EndToEnd, ThePaperControllerRunsTheSameSegment) {
   EXPECT_EQ(rig_.device.fault().code, safety::FaultCode::kNone);
   EXPECT_NEAR(rig_.device.measured_deg(hal::Link::kFemur), 40.0f, 3.0f);
   EXPECT_NEAR(rig_.device.measured_deg(hal::Link::kTibia), 50.0f, 3.0f);
+}
+
+TEST_F(EndToEnd, TheFuzzyTaskIsInTheTableEvery10msAtPriority3) {
+  const sched::TaskTable& t = rig_.device.tasks();
+  ASSERT_EQ(t.size(), sched::kDefaultTaskCount);
+  const uint8_t fuzzy = static_cast<uint8_t>(sched::Task::kFuzzy);
+  EXPECT_STREQ(t.config(fuzzy).name, "fuzzy");
+  EXPECT_EQ(t.config(fuzzy).period_us, 10000u);
+  EXPECT_EQ(t.config(fuzzy).priority, 3u);
+  // The task ids follow sched::Task (Table 6 order).
+  EXPECT_STREQ(t.config(static_cast<uint8_t>(sched::Task::kPd)).name, "pd");
+  EXPECT_STREQ(t.config(static_cast<uint8_t>(sched::Task::kTrajectory)).name, "trajectory");
+  EXPECT_STREQ(t.config(static_cast<uint8_t>(sched::Task::kComm)).name, "comm");
+  const uint32_t runs = t.stats(fuzzy).runs;
+  rig_.advance_ms(1000);
+  EXPECT_NEAR(static_cast<double>(t.stats(fuzzy).runs - runs), 100.0, 1.0);
+  EXPECT_EQ(t.stats(fuzzy).misses, 0u);
+}
+
+TEST_F(EndToEnd, ThePaperControllersGainsChangeOnlyWhenTheFuzzyTaskRuns) {
+  const uint32_t crc = rig_.configure(0.0f, 90.0f, 10.0f, 0.0f, protocol::Controller::kPaper);
+  rig_.advance_ms(5);
+  protocol::Unlock u;
+  u.config_crc = crc;
+  rig_.host.send(u);
+  ASSERT_TRUE(rig_.run_until([&] { return rig_.device.state() == DeviceState::kIdle; }, 100));
+  rig_.sync_anchor();
+  rig_.queue_move(1, 8000, 40.0f, 50.0f);
+  const uint8_t fuzzy = static_cast<uint8_t>(sched::Task::kFuzzy);
+  const sched::TaskTable& t = rig_.device.tasks();
+  auto gains = [&](hal::Link l) {
+    const control::PaperFuzzyPd& p = rig_.device.link_controllers(l).paper();
+    return std::make_pair(p.kp_per_rad(), p.kv_per_rad_s());
+  };
+  uint32_t changes = 0;
+  for (uint32_t us = 0; us < 3000000u; us += HostRig::kStepUs) {
+    const auto femur = gains(hal::Link::kFemur);
+    const auto tibia = gains(hal::Link::kTibia);
+    const uint32_t runs = t.stats(fuzzy).runs;
+    rig_.advance_us(HostRig::kStepUs);
+    if (gains(hal::Link::kFemur) != femur || gains(hal::Link::kTibia) != tibia) {
+      ++changes;
+      ASSERT_EQ(t.stats(fuzzy).runs, runs + 1) << "gains moved without the fuzzy task, at " << us;
+    }
+  }
+  EXPECT_EQ(rig_.device.state(), DeviceState::kRunning);
+  EXPECT_GT(changes, 10u) << "the fuzzy task rescheduled the gains along the move";
+  EXPECT_EQ(rig_.device.fault().code, safety::FaultCode::kNone);
+}
+
+TEST_F(EndToEnd, TheFuzzyTaskLeavesThePaperGainsAloneUnderTheRehapController) {
+  ASSERT_TRUE(rig_.configure_and_unlock());
+  rig_.queue_move(1, 2000, 30.0f, 40.0f);
+  const uint8_t fuzzy = static_cast<uint8_t>(sched::Task::kFuzzy);
+  const uint32_t runs = rig_.device.tasks().stats(fuzzy).runs;
+  rig_.advance_ms(1000);
+  EXPECT_GE(rig_.device.tasks().stats(fuzzy).runs - runs, 99u);
+  const control::PaperFuzzyPd& p = rig_.device.link_controllers(hal::Link::kFemur).paper();
+  EXPECT_FLOAT_EQ(p.kp_per_rad(), control::PaperFuzzyPd::femur_defaults().kp_per_rad.level[1]);
+}
+
+TEST_F(EndToEnd, OverrunAccountingCoversTheFuzzyTask) {
+  // Locked (motors off): a stall is counted, not a fault.
+  rig_.advance_ms(20);
+  const sched::TaskTable& t = rig_.device.tasks();
+  const uint8_t fuzzy = static_cast<uint8_t>(sched::Task::kFuzzy);
+  ASSERT_EQ(t.stats(fuzzy).misses, 0u);
+  rig_.clock.advance_us(35000);  // the main loop stalled for 35 ms
+  rig_.device.poll();
+  EXPECT_GE(t.stats(fuzzy).misses, 2u) << "the late release and the skipped ones";
+  uint32_t sum = 0;
+  for (uint8_t id = 0; id < t.size(); ++id) sum += t.stats(id).misses;
+  EXPECT_EQ(t.total_misses(), sum);
+  rig_.advance_ms(200);
+  EXPECT_EQ(rig_.host.last_report.counters.overruns, t.total_misses());
 }
 
 TEST_F(EndToEnd, ChainedSegmentsRunBackToBackAndReportProgress) {

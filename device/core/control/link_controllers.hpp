@@ -30,6 +30,7 @@ class LinkControllers {
   ControllerKind active_kind() const { return active_; }
 
   PaperFuzzyPd& paper() { return paper_; }
+  const PaperFuzzyPd& paper() const { return paper_; }
   RehapPid& rehap() { return rehap_; }
 
  private:

@@ -35,6 +35,7 @@ void PaperFuzzyPd::reset() {
   since_reference_s_ = 0.0f;
   since_fuzzy_s_ = 0.0f;
   previous_error_rad_ = 0.0f;
+  last_error_rate_rad_s_ = 0.0f;
   kp_ = config_.kp_per_rad.level[fuzzy::kNu];
   kv_ = config_.kv_per_rad_s.level[fuzzy::kNu];
 }
@@ -54,22 +55,33 @@ float PaperFuzzyPd::update(const JointSample& sample, float dt_s) {
   const float error_rad = (held_reference_deg_ - sample.measured_deg) * kRadPerDeg;
   const float error_rate_rad_s = primed_ ? (error_rad - previous_error_rad_) / dt_s : 0.0f;
   previous_error_rad_ = error_rad;
+  last_error_rate_rad_s_ = error_rate_rad_s;
 
-  // Fuzzy task: reschedule the gains every fuzzy_period_s (and at once on
-  // the first period, which the paper's tasks all share at t = 0).
-  since_fuzzy_s_ += dt_s;
-  if (!primed_ || ge_f(since_fuzzy_s_ + 0.5f * dt_s, config_.fuzzy_period_s)) {
-    const fuzzy::Memberships e = fuzzy::memberships(error_rad, config_.error_rad);
-    const fuzzy::Memberships de = fuzzy::memberships(error_rate_rad_s, config_.error_rate_rad_s);
-    const fuzzy::GainPair gains = fuzzy::infer_pair(e, de, config_.kp_per_rad, config_.kv_per_rad_s);
-    kp_ = gains.first;
-    kv_ = gains.second;
-    since_fuzzy_s_ = primed_ ? since_fuzzy_s_ - config_.fuzzy_period_s : 0.0f;
+  // Fuzzy task, standalone only: reschedule the gains every fuzzy_period_s
+  // (and at once on the first period, which the paper's tasks all share at
+  // t = 0). On the device the task table's fuzzy task calls
+  // schedule_gains() instead.
+  if (!external_schedule_) {
+    since_fuzzy_s_ += dt_s;
+    if (!primed_ || ge_f(since_fuzzy_s_ + 0.5f * dt_s, config_.fuzzy_period_s)) {
+      since_fuzzy_s_ = primed_ ? since_fuzzy_s_ - config_.fuzzy_period_s : 0.0f;
+      primed_ = true;  // schedule_gains() needs the error just computed
+      schedule_gains();
+    }
   }
   primed_ = true;
 
   const float duty = kp_ * error_rad + kv_ * error_rate_rad_s;
   return clamp_f(duty, -1.0f, 1.0f);  // a NaN duty becomes 0 here
+}
+
+void PaperFuzzyPd::schedule_gains() {
+  if (!primed_) return;  // no error seen since reset()
+  const fuzzy::Memberships e = fuzzy::memberships(previous_error_rad_, config_.error_rad);
+  const fuzzy::Memberships de = fuzzy::memberships(last_error_rate_rad_s_, config_.error_rate_rad_s);
+  const fuzzy::GainPair gains = fuzzy::infer_pair(e, de, config_.kp_per_rad, config_.kv_per_rad_s);
+  kp_ = gains.first;
+  kv_ = gains.second;
 }
 
 }  // namespace rehap::control

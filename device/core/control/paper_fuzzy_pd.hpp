@@ -11,6 +11,10 @@
 //     staircase kicks the D term: that is the paper's behaviour, kept.
 //   - Fuzzy task, every 10 ms: memberships of e and de (fuzzy.hpp), Table 5,
 //     and new kp, kv (each the weighted mean of its three gain levels).
+//     On the device this is the task table's "fuzzy" task (priority 3),
+//     which calls schedule_gains() on the latest e and de the PD update saw;
+//     set_external_schedule(true) turns the inline grid off. Standalone
+//     (the default, for tests and tools), update() keeps its own 10 ms grid.
 //   - No feed-forward, no integral, no friction or dead-zone compensation:
 //     the paper leans on the self-locking worm to hold the limb.
 //
@@ -61,6 +65,16 @@ class PaperFuzzyPd final : public Controller {
   float update(const JointSample& sample, float dt_s) override;
   ControllerKind kind() const override { return ControllerKind::kPaper; }
 
+  // The fuzzy task: reschedules kp, kv from the error and error rate of the
+  // latest update(). Does nothing before the first update() since reset()
+  // (no error seen yet: the gains stay at their Nu levels).
+  void schedule_gains();
+  // true: the gains change only in schedule_gains() (the device's fuzzy
+  // task); false (default): update() also runs it on its own grid of
+  // fuzzy_period_s. Survives reset() and configure().
+  void set_external_schedule(bool external) { external_schedule_ = external; }
+  bool external_schedule() const { return external_schedule_; }
+
   // The scheduled gains and the held reference, for telemetry and tests.
   float kp_per_rad() const { return kp_; }
   float kv_per_rad_s() const { return kv_; }
@@ -68,11 +82,13 @@ class PaperFuzzyPd final : public Controller {
 
  private:
   Config config_;
+  bool external_schedule_ = false;
   bool primed_ = false;
   float held_reference_deg_ = 0.0f;
   float since_reference_s_ = 0.0f;
   float since_fuzzy_s_ = 0.0f;
   float previous_error_rad_ = 0.0f;
+  float last_error_rate_rad_s_ = 0.0f;
   float kp_ = 0.0f;
   float kv_ = 0.0f;
 };

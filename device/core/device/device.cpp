@@ -16,7 +16,7 @@ bool DeviceOptions::valid() const {
       return false;
     }
   }
-  return error_period_us > 0 && pd_period_us > 0 && trajectory_period_us > 0 &&
+  return error_period_us > 0 && pd_period_us > 0 && fuzzy_period_us > 0 && trajectory_period_us > 0 &&
          comm_period_us > 0 && velocity_window_us >= pd_period_us && safety.valid() &&
          resistance.valid() && motion.hold_ramp_s > 0.0f && motion.resume_ramp_s > 0.0f &&
          motion.backoff_speed_deg_s > 0.0f && motion.backoff_min_duration_s > 0.0f &&
@@ -39,6 +39,8 @@ Device::Device(hal::Clock& clock, hal::EncoderInput& encoders, hal::MotorOutput&
   motors_.disable();
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
     soft_[i] = safety::hard_envelope(static_cast<hal::Link>(i));
+    // The paper controller's gains change only in the fuzzy task.
+    controllers_[i].paper().set_external_schedule(true);
   }
   apply_safety_limits();
 }
@@ -71,12 +73,15 @@ void Device::start() {
   error.deadline_us = options_.pd_period_us;
   sched::TaskConfig pd = sched::default_task_config(Task::kPd);
   pd.period_us = options_.pd_period_us;
+  sched::TaskConfig fuzzy = sched::default_task_config(Task::kFuzzy);
+  fuzzy.period_us = options_.fuzzy_period_us;
   sched::TaskConfig trajectory = sched::default_task_config(Task::kTrajectory);
   trajectory.period_us = options_.trajectory_period_us;
   sched::TaskConfig comm = sched::default_task_config(Task::kComm);
   comm.period_us = options_.comm_period_us;
   tasks_.add(error, &Device::error_task, this);
   tasks_.add(pd, &Device::pd_task, this);
+  tasks_.add(fuzzy, &Device::fuzzy_task, this);  // ids follow sched::Task
   tasks_.add(trajectory, &Device::trajectory_task, this);
   tasks_.add(comm, &Device::comm_task, this);
 
@@ -149,6 +154,7 @@ void Device::emergency_stop() {
 
 void Device::error_task(void* self) { static_cast<Device*>(self)->latch_counts(); }
 void Device::pd_task(void* self) { static_cast<Device*>(self)->run_pd(); }
+void Device::fuzzy_task(void* self) { static_cast<Device*>(self)->run_fuzzy(); }
 void Device::trajectory_task(void* self) { static_cast<Device*>(self)->run_trajectory(); }
 void Device::comm_task(void* self) { static_cast<Device*>(self)->run_comm(); }
 
@@ -309,6 +315,15 @@ void Device::run_pd() {
     counters_.last_completed_segment_id = executor_.last_completed_id();
     emit_simple(protocol::MessageType::kSegmentCompleted, executor_.last_completed_id());
   }
+}
+
+// The fuzzy task (Table 6: 10 ms, priority 3): reschedules the "paper"
+// controller's kp, kv from the latest error and error rate its PD update saw
+// (a link not updated since its reset keeps its Nu gains). Nothing to do
+// for the "rehap" controller.
+void Device::run_fuzzy() {
+  if (controller_kind_ != control::ControllerKind::kPaper) return;
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) controllers_[i].paper().schedule_gains();
 }
 
 void Device::run_trajectory() {

@@ -101,6 +101,11 @@ class Device final : private protocol::CommandSink {
   float duty(hal::Link link) const { return duty_[index(link)]; }
   uint32_t encoder_edges() const { return encoder_edges_; }
   const sched::TaskTable& tasks() const { return tasks_; }
+  // One link's controllers (telemetry and tests: e.g. the paper
+  // controller's scheduled gains).
+  const control::LinkControllers& link_controllers(hal::Link link) const {
+    return controllers_[static_cast<uint8_t>(link)];
+  }
   const DeviceOptions& options() const { return options_; }
   const protocol::StickyCounters& counters() const { return counters_; }
 
@@ -128,6 +133,7 @@ class Device final : private protocol::CommandSink {
   // Tasks (device.cpp).
   static void error_task(void* self);
   static void pd_task(void* self);
+  static void fuzzy_task(void* self);
   static void trajectory_task(void* self);
   static void comm_task(void* self);
   void latch_counts();
@@ -135,6 +141,7 @@ class Device final : private protocol::CommandSink {
   void update_angles();
   float angle_of(uint8_t link) const;
   void run_pd();
+  void run_fuzzy();
   void run_trajectory();
   void run_comm();
   void estimate_velocity(uint32_t now_us);

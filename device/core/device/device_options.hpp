@@ -32,8 +32,9 @@ struct DeviceOptions {
   // resistance and safety checks and drives the motors; the trajectory task
   // sequences the job (next segment, end of run, cancel, hold reached); the
   // comm task reads the link, acts on commands and sends reports, events and
-  // heartbeats. The "paper" controller runs its fuzzy step inside its PD
-  // update on its own 10 ms grid, so no separate fuzzy task is needed.
+  // heartbeats. The fuzzy task (priority 3, between PD and trajectory)
+  // reschedules the "paper" controller's gains from the latest error and
+  // error rate of each link; with the "rehap" controller it returns at once.
   //
   // The error task runs once per PD period by default, not at the paper's
   // 150 us (Table 6; still selectable: error_period_us = kPaperErrorPeriodUs).
@@ -48,6 +49,7 @@ struct DeviceOptions {
   static constexpr uint32_t kPaperErrorPeriodUs = 150;
   uint32_t error_period_us = 2500;
   uint32_t pd_period_us = 2500;
+  uint32_t fuzzy_period_us = 10000;
   uint32_t trajectory_period_us = 25000;
   uint32_t comm_period_us = 2000;
 
