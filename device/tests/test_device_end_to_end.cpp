@@ -91,13 +91,7 @@ TEST_F(EndToEnd, RunsASegmentToCompletion) {
 TEST_F(EndToEnd, ThePaperControllerRunsTheSameSegment) {
   // The baseline for side-by-side comparison. Resistance off: its normal
   // lag (the paper reports 2-2.5 deg) sits at the lag threshold.
-  const uint32_t crc = rig_.configure(0.0f, 90.0f, 10.0f, 0.0f, protocol::Controller::kPaper);
-  rig_.advance_ms(5);
-  protocol::Unlock u;
-  u.config_crc = crc;
-  rig_.host.send(u);
-  ASSERT_TRUE(rig_.run_until([&] { return rig_.device.state() == DeviceState::kIdle; }, 100));
-  rig_.sync_anchor();
+  ASSERT_TRUE(rig_.configure_and_unlock(0.0f, 90.0f, 10.0f, 0.0f, protocol::Controller::kPaper));
   rig_.queue_move(1, 8000, 40.0f, 50.0f);
   rig_.advance_ms(50);
   ASSERT_TRUE(rig_.run_until([&] { return rig_.device.state() == DeviceState::kIdle; }, 10000));
@@ -125,13 +119,7 @@ TEST_F(EndToEnd, TheFuzzyTaskIsInTheTableEvery10msAtPriority3) {
 }
 
 TEST_F(EndToEnd, ThePaperControllersGainsChangeOnlyWhenTheFuzzyTaskRuns) {
-  const uint32_t crc = rig_.configure(0.0f, 90.0f, 10.0f, 0.0f, protocol::Controller::kPaper);
-  rig_.advance_ms(5);
-  protocol::Unlock u;
-  u.config_crc = crc;
-  rig_.host.send(u);
-  ASSERT_TRUE(rig_.run_until([&] { return rig_.device.state() == DeviceState::kIdle; }, 100));
-  rig_.sync_anchor();
+  ASSERT_TRUE(rig_.configure_and_unlock(0.0f, 90.0f, 10.0f, 0.0f, protocol::Controller::kPaper));
   rig_.queue_move(1, 8000, 40.0f, 50.0f);
   const uint8_t fuzzy = static_cast<uint8_t>(sched::Task::kFuzzy);
   const sched::TaskTable& t = rig_.device.tasks();

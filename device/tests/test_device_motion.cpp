@@ -5,22 +5,14 @@
 #include <cmath>
 
 #include "device/motion_executor.hpp"
+#include "segment_builder.hpp"
 
 namespace rehap::device {
 namespace {
 
 constexpr uint32_t kDtUs = 2500;
 
-Segment move(uint32_t id, uint32_t ms, float fa, float fb, float ta, float tb) {
-  Segment s;
-  s.id = id;
-  s.duration_ms = ms;
-  s.start_deg[0] = fa;
-  s.end_deg[0] = fb;
-  s.start_deg[1] = ta;
-  s.end_deg[1] = tb;
-  return s;
-}
+constexpr auto move = test_support::segment;
 
 class ExecutorTest : public ::testing::Test {
  protected:

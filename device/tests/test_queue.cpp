@@ -6,20 +6,12 @@
 
 #include "control/trajectory.hpp"
 #include "device/motion_queue.hpp"
+#include "segment_builder.hpp"
 
 namespace rehap::device {
 namespace {
 
-Segment segment(uint32_t id, uint32_t ms, float fa, float fb, float ta, float tb) {
-  Segment s;
-  s.id = id;
-  s.duration_ms = ms;
-  s.start_deg[0] = fa;
-  s.end_deg[0] = fb;
-  s.start_deg[1] = ta;
-  s.end_deg[1] = tb;
-  return s;
-}
+using test_support::segment;
 
 class MotionQueueTest : public ::testing::Test {
  protected:

@@ -54,8 +54,8 @@ uint32_t HostRig::configure(float min_deg, float max_deg, float max_speed_deg_s,
 }
 
 bool HostRig::configure_and_unlock(float min_deg, float max_deg, float max_speed_deg_s,
-                                   float resistance_sensitivity) {
-  const uint32_t crc = configure(min_deg, max_deg, max_speed_deg_s, resistance_sensitivity);
+                                   float resistance_sensitivity, protocol::Controller controller) {
+  const uint32_t crc = configure(min_deg, max_deg, max_speed_deg_s, resistance_sensitivity, controller);
   advance_ms(5);
   protocol::Unlock u;
   u.config_crc = crc;

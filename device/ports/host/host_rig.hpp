@@ -49,7 +49,8 @@ class HostRig {
                      protocol::Controller controller = protocol::Controller::kRehap);
   // configure + unlock, then waits until IDLE.
   bool configure_and_unlock(float min_deg = 0.0f, float max_deg = 90.0f,
-                            float max_speed_deg_s = 10.0f, float resistance_sensitivity = 0.5f);
+                            float max_speed_deg_s = 10.0f, float resistance_sensitivity = 0.5f,
+                            protocol::Controller controller = protocol::Controller::kRehap);
   // Queues a segment that starts where the last one sent ends (or, after
   // sync_anchor(), at the angle the device holds).
   void queue_move(uint32_t id, uint32_t duration_ms, float femur_end_deg, float tibia_end_deg);
