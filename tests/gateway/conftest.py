@@ -5,6 +5,12 @@ The binary is ``$REHAP_SIM`` if set, else the first of ``build/device/rehap-sim`
 (what ``make test`` builds), ``/tmp/build-gw/rehap-sim``, ``/tmp/build-sim/rehap-sim``.
 Tests that need it are skipped, saying so, when none exists.
 
+The helpers at the bottom are what every sim test of the device service
+shares: :func:`gateway` (a connected ``GatewayService`` that keeps every
+message it emits in ``service.seen``), :func:`start_job` (the command),
+:func:`start_running` (start a job and wait until it has moved), and
+:func:`until`.
+
 A pty's path changes every time the simulator starts, as a USB device's
 ``/dev/ttyACM*`` can; the fixture gives the gateway a stable symlink to it,
 as ``/dev/serial/by-id/`` does, so a restarted simulator is found again.
@@ -13,6 +19,7 @@ as ``/dev/serial/by-id/`` does, so a restarted simulator is found again.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import pathlib
 import select
@@ -22,6 +29,10 @@ import subprocess
 import time
 
 import pytest
+
+from rehap_gateway.api import models as api
+from rehap_gateway.service import GatewayService
+from rehap_routines import Limits, LinkLimits
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 SIM_CANDIDATES = [REPO / "build/device/rehap-sim", pathlib.Path("/tmp/build-gw/rehap-sim"), pathlib.Path("/tmp/build-sim/rehap-sim")]
@@ -156,3 +167,65 @@ def wait_until(predicate, timeout_s: float, interval_s: float = 0.005):
             return True
         time.sleep(interval_s)
     return predicate()
+
+
+# ---------------------------------------------------------------- the device service against the sim
+
+LIMITS = Limits(femur=LinkLimits(min_deg=-5, max_deg=60, max_speed_deg_s=20),
+                tibia=LinkLimits(min_deg=-10, max_deg=90, max_speed_deg_s=20))
+# Small, slow moves and waits: short, and well inside what the simulated
+# plant follows with the paper's controller.
+ROUTINE = "t0.6a1b1\nd0.2\nt0.6a0.5b0.5\n"
+LONG_ROUTINE = "t1a1b1\nd3\nt1a0.5b0.5\nd3\n"
+#: the controller the sim tests use unless they say otherwise
+DEFAULT_CONTROLLER = "paper"
+
+
+def start_job(routine: str = ROUTINE, *, controller: str = DEFAULT_CONTROLLER, **fields) -> api.StartJob:
+    """The start_job command for ``routine`` within :data:`LIMITS`, resistance detection off."""
+    fields.setdefault("resistance_sensitivity", 0.0)
+    return api.StartJob(routine=routine, limits=LIMITS, controller=controller, **fields)
+
+
+@contextlib.asynccontextmanager
+async def gateway(url: str, **options):
+    """A started ``GatewayService`` on ``url``, connected and with a first
+    report; ``service.seen`` is every message it emitted. Stopped after."""
+    service = GatewayService(url, device_id="sim", **options)
+    seen: list = []
+    service.subscribe(seen.append)
+    service.seen = seen  # type: ignore[attr-defined]
+    await service.start()
+    try:
+        await service.connection.wait_connected(5)
+        await service.control.next_report(2)
+        yield service
+    finally:
+        await service.stop()
+
+
+async def until(predicate, timeout_s: float, what: str = "condition"):
+    """Waits for ``predicate()``; TimeoutError after ``timeout_s``."""
+    async with asyncio.timeout(timeout_s):
+        while not predicate():
+            await asyncio.sleep(0.005)
+
+
+async def start_running(service, routine: str = LONG_ROUTINE, *, executed_ms: int | None = 300,
+                        timeout_s: float = 3.0, **fields):
+    """Starts a job (the command must be accepted) and returns it once it is
+    running and, unless ``executed_ms`` is None, has executed more than that
+    much device time."""
+    reply = await service.command(start_job(routine, **fields))
+    assert reply.accepted, reply
+    job = service.runner.job
+    await until(lambda: job.state.value == "running" and (executed_ms is None or job.executed_ms > executed_ms), timeout_s)
+    return job
+
+
+def progress_of(service, job_id):
+    return [m.progress for m in service.seen if isinstance(m, api.JobProgress) and m.job_id == job_id]
+
+
+def transitions_of(service, job_id):
+    return [m.current for m in service.seen if isinstance(m, api.JobTransitionEvent) and m.job_id == job_id]

@@ -15,8 +15,7 @@ import sys
 import textwrap
 import time
 
-from conftest import REPO, run_async
-from test_jobs_sim import LONG_ROUTINE, gateway, start_job, until
+from conftest import REPO, gateway, run_async, start_running, until
 
 from rehap_gateway.api import models as api
 from rehap_gateway.link import open_port
@@ -42,9 +41,7 @@ def test_identify_checks_the_protocol_and_remembers_the_boot(sim):
 def test_sim_killed_mid_run_interrupts_the_job_and_reconnect_does_not_restart_motion(sim):
     async def main():
         async with gateway(sim.url) as service:
-            assert (await service.command(start_job(LONG_ROUTINE))).accepted
-            job = service.runner.job
-            await until(lambda: job.state.value == "running" and job.executed_ms > 300, 3)
+            job = await start_running(service)
             first_boot = service.connection.identity.boot_id
             killed = time.monotonic()
             sim.kill()
@@ -85,9 +82,7 @@ def test_a_reconnect_to_the_same_device_cancels_what_the_interrupted_job_left(si
 
     async def main():
         async with gateway(sim.url) as service:
-            assert (await service.command(start_job(LONG_ROUTINE))).accepted
-            job = service.runner.job
-            await until(lambda: job.state.value == "running" and job.executed_ms > 300, 3)
+            job = await start_running(service)
             boot = service.connection.identity.boot_id
             service.connection.drop_session("test: cable wiggle")
             assert job.state.value == "interrupted"
@@ -105,20 +100,13 @@ def test_a_reconnect_to_the_same_device_cancels_what_the_interrupted_job_left(si
 GATEWAY_CHILD = textwrap.dedent("""
     import asyncio, sys
     sys.path.insert(0, {tests!r})
-    from test_jobs_sim import start_job, LONG_ROUTINE
-    from rehap_gateway.service import GatewayService
+    from conftest import gateway, start_running
 
     async def main():
-        service = GatewayService({url!r})
-        await service.start()
-        await service.connection.wait_connected(5)
-        await service.control.next_report(2)
-        reply = await service.command(start_job(LONG_ROUTINE))
-        assert reply.accepted, reply
-        while not (service.runner.job.state.value == "running" and service.runner.job.executed_ms > 300):
-            await asyncio.sleep(0.01)
-        print("running", flush=True)
-        await asyncio.sleep(60)
+        async with gateway({url!r}) as service:
+            await start_running(service, timeout_s=10)
+            print("running", flush=True)
+            await asyncio.sleep(60)
 
     asyncio.run(main())
 """)
@@ -202,9 +190,7 @@ def test_a_device_that_falls_silent_interrupts_the_job_and_its_leftovers_are_can
 
     async def main():
         async with gateway(sim.url) as service:
-            assert (await service.command(start_job(LONG_ROUTINE))).accepted
-            job = service.runner.job
-            await until(lambda: job.state.value == "running" and job.executed_ms > 300, 3)
+            job = await start_running(service)
             boot = service.connection.identity.boot_id
             stopped = time.monotonic()
             sim.proc.send_signal(signal.SIGSTOP)
@@ -231,9 +217,7 @@ def test_a_gateway_stall_lets_the_device_hold_and_the_job_says_why(sim):
 
     async def main():
         async with gateway(sim.url) as service:
-            assert (await service.command(start_job(LONG_ROUTINE))).accepted
-            job = service.runner.job
-            await until(lambda: job.state.value == "running" and job.executed_ms > 300, 3)
+            job = await start_running(service)
             time.sleep(0.45)  # blocks the event loop: no heartbeats go out
             await until(lambda: job.state.value == "held", 1)
             assert "gateway fell silent" in job.reason

@@ -1,72 +1,32 @@
 """Jobs against the real rehap-sim, over a pty and over TCP (issue 5, Done
-when): a routine runs to completion with progress 0 -> 100 %; hold, resume,
-cancel and e-stop work where they make sense and are refused with a reason
-where they do not; one job at a time; with 1 % of the serial bytes
-corrupted both ways the routine still completes, nothing lost, nothing
-corrupted executed."""
+when): a routine runs to completion with progress 0 -> 100 %, with either
+controller; hold, resume, cancel and e-stop work where they make sense and
+are refused with a reason where they do not; one job at a time; with 1 % of
+the serial bytes corrupted both ways the routine still completes, nothing
+lost, nothing corrupted executed."""
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import os
 
-from conftest import run_async
+import pytest
+from conftest import LIMITS, LONG_ROUTINE, gateway, progress_of, run_async, start_job, start_running, transitions_of, until
 
 from rehap_gateway.api import models as api
 from rehap_gateway.protocol import DeviceState
-from rehap_gateway.service import GatewayService
-from rehap_routines import Limits, LinkLimits
-
-LIMITS = Limits(femur=LinkLimits(min_deg=-5, max_deg=60, max_speed_deg_s=20),
-                tibia=LinkLimits(min_deg=-10, max_deg=90, max_speed_deg_s=20))
-# Small, slow moves and waits: short, and well inside what the simulated
-# plant follows with the paper's controller.
-ROUTINE = "t0.6a1b1\nd0.2\nt0.6a0.5b0.5\n"
-LONG_ROUTINE = "t1a1b1\nd3\nt1a0.5b0.5\nd3\n"
 
 
-def start_job(routine=ROUTINE, **fields):
-    return api.StartJob(routine=routine, limits=LIMITS, controller="paper", resistance_sensitivity=0.0, **fields)
-
-
-@contextlib.asynccontextmanager
-async def gateway(url: str, **options):
-    service = GatewayService(url, device_id="sim", **options)
-    seen: list = []
-    service.subscribe(seen.append)
-    service.seen = seen  # type: ignore[attr-defined]
-    await service.start()
-    try:
-        await service.connection.wait_connected(5)
-        await service.control.next_report(2)
-        yield service
-    finally:
-        await service.stop()
-
-
-async def until(predicate, timeout_s: float, what: str = "condition"):
-    async with asyncio.timeout(timeout_s):
-        while not predicate():
-            await asyncio.sleep(0.005)
-
-
-def progress_of(service, job_id):
-    return [m.progress for m in service.seen if isinstance(m, api.JobProgress) and m.job_id == job_id]
-
-
-def transitions_of(service, job_id):
-    return [m.current for m in service.seen if isinstance(m, api.JobTransitionEvent) and m.job_id == job_id]
-
-
-def test_a_routine_runs_to_completion_with_progress_from_0_to_100_percent(sim):
+@pytest.mark.parametrize("controller", ["paper", "rehap"])
+def test_a_routine_runs_to_completion_with_progress_from_0_to_100_percent(sim, controller):
     async def main():
         async with gateway(sim.url) as service:
-            reply = await service.command(start_job())
+            reply = await service.command(start_job(controller=controller))
             assert reply.accepted, reply
             job = service.runner.job
             await service.runner.wait_final(job, 8)
-            assert job.state.value == "completed", job.snapshot()
+            faults = [m.fault.name for m in service.seen if isinstance(m, api.FaultEvent)]
+            assert job.state.value == "completed", (job.snapshot(), faults)
             progress = progress_of(service, job.job_id)
             assert progress[0] == 0.0 and progress[-1] == 1.0
             assert all(b >= a for a, b in zip(progress, progress[1:])), "progress never goes back"
@@ -114,9 +74,7 @@ def test_commands_are_refused_with_a_reason_when_no_job_runs(sim):
 def test_hold_resume_cancel_in_a_running_job_and_one_job_at_a_time(sim):
     async def main():
         async with gateway(sim.url) as service:
-            assert (await service.command(start_job(LONG_ROUTINE))).accepted
-            job = service.runner.job
-            await until(lambda: job.state.value == "running" and job.executed_ms > 100, 3)
+            job = await start_running(service, executed_ms=100)
             second = await service.command(start_job())
             assert second.refusal == "job_active" and job.job_id in second.reason
             jog = await service.command(api.Jog(femur_deg=1.0))
@@ -149,9 +107,7 @@ def test_hold_resume_cancel_in_a_running_job_and_one_job_at_a_time(sim):
 def test_cancel_a_held_job_and_a_queued_one(sim):
     async def main():
         async with gateway(sim.url) as service:
-            assert (await service.command(start_job(LONG_ROUTINE))).accepted
-            job = service.runner.job
-            await until(lambda: job.state.value == "running", 3)
+            job = await start_running(service, executed_ms=None)
             assert (await service.command(api.Hold())).accepted
             assert (await service.command(api.Cancel())).accepted
             await service.runner.wait_final(job, 3)
@@ -173,9 +129,7 @@ def test_cancel_a_held_job_and_a_queued_one(sim):
 def test_estop_in_a_running_job_fails_it_and_motors_are_off(sim):
     async def main():
         async with gateway(sim.url) as service:
-            assert (await service.command(start_job(LONG_ROUTINE))).accepted
-            job = service.runner.job
-            await until(lambda: job.state.value == "running" and job.executed_ms > 200, 3)
+            job = await start_running(service, executed_ms=200)
             assert (await service.command(api.Estop())).accepted
             await service.runner.wait_final(job, 1)
             assert job.state.value == "failed" and job.reason == "emergency stop"
@@ -185,9 +139,7 @@ def test_estop_in_a_running_job_fails_it_and_motors_are_off(sim):
             assert any(isinstance(m, api.FaultEvent) and m.fault.name == "emergency_stop" for m in service.seen)
             # a held job can be e-stopped too
             assert (await service.command(api.ClearFault(fault_code=1))).accepted
-            assert (await service.command(start_job(LONG_ROUTINE))).accepted
-            job = service.runner.job
-            await until(lambda: job.state.value == "running", 3)
+            job = await start_running(service, executed_ms=None)
             assert (await service.command(api.Hold())).accepted
             assert (await service.command(api.Estop())).accepted
             await service.runner.wait_final(job, 1)
@@ -201,11 +153,8 @@ def test_with_1_percent_of_bytes_corrupted_both_ways_the_routine_completes(make_
 
     async def main():
         async with gateway(sim.url) as service:
-            reply = await service.command(start_job("t0.6a1b1\nd0.2\nt0.6a0.5b0.5\nd0.2\nt0.6a1b1\nd0.2\nt0.6a0b0\n"))
-            assert reply.accepted, reply
-            job = service.runner.job
+            job = await start_running(service, "t0.6a1b1\nd0.2\nt0.6a0.5b0.5\nd0.2\nt0.6a1b1\nd0.2\nt0.6a0b0\n", timeout_s=5)
             # realtime commands get through the bad line too, exactly once
-            await until(lambda: job.state.value == "running" and job.executed_ms > 300, 5)
             assert (await service.command(api.Hold())).accepted
             await until(lambda: job.state.value == "held", 2)
             await asyncio.sleep(0.6)

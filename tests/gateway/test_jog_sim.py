@@ -7,8 +7,7 @@ from __future__ import annotations
 import asyncio
 import time
 
-from conftest import run_async
-from test_jobs_sim import LIMITS, gateway, start_job, until
+from conftest import gateway, run_async, start_job, until
 
 from rehap_gateway.api import models as api
 from rehap_gateway.jobs import PatientSettings

@@ -1,18 +1,15 @@
 """The whole gateway against rehap-sim over TCP: `rehap gateway` in its own process,
 clients and a late monitor in others, everything on 127.0.0.1.
 
-Skipped when no rehap-sim binary is found ($REHAP_SIM, build/device/rehap-sim
-as `make test` builds it, or the places conftest.py names).
+Skipped when no rehap-sim binary is found (conftest.py's ``sim_binary``).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
@@ -23,36 +20,16 @@ from rehap_routines.limits import DEFAULT_LIMITS
 
 from test_zenoh_helpers import endpoint, free_port, wait_for
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _find_sim() -> str | None:
-    """$REHAP_SIM, else the places conftest.py's sim fixtures look."""
-    if os.environ.get("REHAP_SIM"):
-        return os.environ["REHAP_SIM"]
-    candidates = [ROOT / "build/device/rehap-sim", *sorted((ROOT / "build").glob("**/rehap-sim")),
-                  Path("/tmp/build-gw/rehap-sim"), Path("/tmp/build-sim/rehap-sim")]
-    for candidate in candidates:
-        if candidate.is_file() and os.access(candidate, os.X_OK):
-            return str(candidate)
-    return None
-
-
-SIM = _find_sim()
-pytestmark = pytest.mark.skipif(SIM is None, reason="no rehap-sim binary (set REHAP_SIM or build the rehap-sim target)")
-
 
 @pytest.fixture
-def stack(tmp_path):
-    sim_port, zenoh_port = free_port(), free_port()
+def stack(tmp_path, make_sim):
+    sim = make_sim("tcp")  # stopped by make_sim after the test
+    zenoh_port = free_port()
     procs: list[subprocess.Popen] = []
     client = None
     try:  # everything started is stopped, whatever fails on the way
-        procs.append(subprocess.Popen([SIM, "--tcp", f"127.0.0.1:{sim_port}"],
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        time.sleep(0.5)
         gateway = subprocess.Popen(
-            [sys.executable, "-m", "rehap_gateway.cli", "gateway", "--serial", f"socket://127.0.0.1:{sim_port}",
+            [sys.executable, "-m", "rehap_gateway.cli", "gateway", "--serial", sim.url,
              "--device-id", "sim-rig", "--listen", endpoint(zenoh_port), "--db", str(tmp_path / "gw.db")],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )
@@ -116,3 +93,4 @@ def test_a_monitor_joining_mid_run_gets_the_earlier_part_by_backfill_with_no_gap
     assert any(r["topic"] == "job" and r["job_id"] == reply.job_id for r in backfilled)
     progress = [r["progress"] for r in records if r["topic"] == "job"]
     assert progress == sorted(progress)
+
