@@ -85,3 +85,26 @@ def test_state_and_event_lines_name_links_units_and_faults() -> None:
     line = format_state(state, make_progress(50, 100))
     assert line.startswith("[7] running") and "femur   11.90 (ref   12.00) deg" in line and "50.0 %" in line
     assert format_event(FaultEvent(fault=fault_info(6))).startswith("FAULT stall")
+
+
+def test_the_monitor_says_when_the_position_is_lost_and_set_again() -> None:
+    import io
+
+    from rehap_gateway.api.models import PositionSetEvent
+    from rehap_gateway.cli import MonitorView
+
+    out = io.StringIO()
+    view = MonitorView(out, DEVICE, json_lines=False, state_hz=0)
+    for i, valid in enumerate((True, False, False, True)):
+        state = make_state(i, state="locked")
+        state.seq, state.position_valid = i + 1, valid
+        view.show(state, True)
+    view.show(PositionSetEvent(seq=5, femur_deg=10.0, tibia_deg=20.0, femur_was_deg=11.5, tibia_was_deg=19.0), True)
+    lines = out.getvalue().splitlines()
+    assert lines == ["[2] POSITION UNKNOWN: no job can start until set_position confirms the leg's pose",
+                     "[4] position valid again",
+                     "[5] position set: femur 10.00 deg (was 11.50), tibia 20.00 deg (was 19.00)"]
+    lost = make_state(1)
+    lost.position_valid = False
+    assert "POSITION UNKNOWN" in format_state(lost)
+    assert "POSITION" not in format_state(make_state(1))

@@ -94,3 +94,21 @@ def test_a_monitor_joining_mid_run_gets_the_earlier_part_by_backfill_with_no_gap
     progress = [r["progress"] for r in records if r["topic"] == "job"]
     assert progress == sorted(progress)
 
+
+def test_set_position_through_the_client_re_references_and_the_event_and_state_say_so(stack) -> None:
+    client, _, _ = stack
+    events, states = [], []
+    client.on_event(events.append)
+    client.on_state(states.append)
+    assert wait_for(lambda: states, timeout_s=5)
+    assert states[-1].state == "locked" and states[-1].position_valid is True
+    outside = client.set_position(200.0, 0.0, issued_by="therapist-1")
+    assert outside.refusal == "out_of_limits" and "envelope" in outside.reason
+    reply = client.set_position(3.0, 4.0, issued_by="therapist-1", request_id="p-1")
+    assert reply.accepted and reply.request_id == "p-1", reply
+    assert reply.detail["position_valid"] is True and abs(reply.detail["femur_deg"] - 3.0) < 0.05
+    assert wait_for(lambda: any(e.kind == "position_set" for e in events), timeout_s=5)
+    (event,) = [e for e in events if e.kind == "position_set"]
+    assert (event.femur_deg, event.tibia_deg) == (3.0, 4.0) and event.seq > 0
+    assert any(e.kind == "command" and e.command == "set_position" and e.issued_by == "therapist-1" for e in events)
+    assert wait_for(lambda: abs(states[-1].femur.position_deg - 3.0) < 0.05, timeout_s=5)

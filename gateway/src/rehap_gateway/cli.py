@@ -218,6 +218,7 @@ class MonitorView:
         self._last_state_s = 0.0
         self._backfilled_states = 0
         self._last_job: Any = None
+        self._position_valid: bool | None = None
         self._lock = threading.Lock()
 
     def _print(self, line: str) -> None:
@@ -242,6 +243,12 @@ class MonitorView:
             if self._backfilled_states:
                 self._print(f"   ... {self._backfilled_states} earlier state reports backfilled")
                 self._backfilled_states = 0
+            valid = record.position_valid
+            if valid is not None and valid != self._position_valid:
+                if not valid or self._position_valid is not None:  # said at once, not at the next state line
+                    self._print(f"[{record.seq}] " + ("position valid again" if valid else
+                                "POSITION UNKNOWN: no job can start until set_position confirms the leg's pose"))
+                self._position_valid = valid
             now = time.monotonic()
             if self.state_period_s is None or now - self._last_state_s < self.state_period_s:
                 return
@@ -260,6 +267,8 @@ class MonitorView:
 def format_state(state: Any, job: Any = None) -> str:
     f, t = state.femur, state.tibia
     fault = f" FAULT {state.fault.name}" if state.fault else ""
+    if state.position_valid is False:
+        fault += " POSITION UNKNOWN (set_position)"
     line = (f"[{state.seq}] {state.state:<7}{fault} femur {f.position_deg:7.2f} (ref {f.reference_deg:7.2f}) deg "
             f"tibia {t.position_deg:7.2f} (ref {t.reference_deg:7.2f}) deg  credits {state.queue_credits} "
             f"seg {state.segment_id}")
@@ -283,7 +292,11 @@ def format_event(event: Any) -> str:
         links = "+".join(n for n, on in (("femur", event.femur), ("tibia", event.tibia)) if on)
         return f"resistance on {links} at femur {event.femur_deg:.1f} tibia {event.tibia_deg:.1f} deg"
     if kind == "connection":
-        return f"link {event.status}" + (f" (boot {event.boot_id:#x})" if event.boot_id is not None else "")
+        return (f"link {event.status}" + (f" (boot {event.boot_id:#x})" if event.boot_id is not None else "")
+                + (" position unknown: set_position needed" if event.position_valid is False else ""))
+    if kind == "position_set":
+        return (f"position set: femur {event.femur_deg:.2f} deg (was {event.femur_was_deg:.2f}), "
+                f"tibia {event.tibia_deg:.2f} deg (was {event.tibia_was_deg:.2f})")
     return f"{kind}: {event.message}" if event.message else kind
 
 

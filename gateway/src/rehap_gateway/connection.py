@@ -89,11 +89,12 @@ class DeviceIdentity:
     protocol_hash: int
     queue_capacity: int
     window_frames: int
+    position_valid: bool = True  # the joint angles were known when the session opened
 
     @classmethod
     def of(cls, response: IdentifyResponse) -> "DeviceIdentity":
         return cls(response.boot_id, response.firmware_version, response.protocol_hash,
-                   response.queue_capacity, response.window_frames)
+                   response.queue_capacity, response.window_frames, bool(response.position_valid))
 
 
 class ConnectionListener(Protocol):

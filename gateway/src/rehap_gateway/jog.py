@@ -8,7 +8,7 @@ the targets, each step no longer than the patient's speed limit allows
 ``v_max × T / 2.6018``), and keeps at most :data:`QUEUE_AHEAD` segments on
 the device so that letting go of a slider stops the leg within a few
 hundred milliseconds. Every segment is checked against the patient's
-limits here (:func:`jobs.check_segments`) and again by the device.
+limits here (:func:`jobs.checks.check_segments`) and again by the device.
 
 **Dead-man.** Without a jog or a keep-alive for :data:`DEADMAN_MS` (500 ms)
 the jogger sends ``hold`` (a stop command: it overtakes a lost frame), then
@@ -28,6 +28,7 @@ from rehap_routines import DEFAULT_LIMITS, Limits, Pose, Segment
 from rehap_routines.trajectory import PEAK_SPEED_FACTOR
 
 from .jobs import CommandRefused, DeviceControl, JobRunner, PatientSettings, check_segments
+from .jobs.checks import POSITION_UNKNOWN_HINT
 from .link import monotonic_ms
 from .protocol import Cancel, DeviceState, Hold, QueueSegment, StateReport
 
@@ -108,6 +109,8 @@ class Jogger:
             raise CommandRefused("wrong_state", "the device has a latched fault: clear it first")
         if state not in (DeviceState.LOCKED, DeviceState.IDLE):
             raise CommandRefused("wrong_state", f"the device is {state.name}")
+        if not report.position_valid:
+            raise CommandRefused("position_unknown", f"cannot jog: {POSITION_UNKNOWN_HINT}")
         control.owner = "jog"
         self._set("starting", "")
         try:

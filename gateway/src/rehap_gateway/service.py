@@ -4,7 +4,7 @@ The Zenoh server (``api/server.py``) calls only this:
 
 - ``await command(request) -> CommandReply`` for every command model of
   ``api/models.py`` (start_job, hold, resume, cancel, estop, clear_fault,
-  discomfort, jog, jog_keepalive): ``accepted``, or ``refused`` with a
+  discomfort, jog, jog_keepalive, set_position): ``accepted``, or ``refused`` with a
   :data:`~api.models.RefusalCode` and a sentence saying why;
 - ``subscribe(listener) -> unsubscribe``: the listener gets every
   :class:`~api.models.State` (each device report), every event (device
@@ -14,7 +14,8 @@ The Zenoh server (``api/server.py``) calls only this:
 - ``snapshot()``: a dict of everything current, for a status view.
 
 Underneath: ``connection.py`` (the link, reconnects, supervision),
-``jobs.py`` (the job runner and the shared device control) and ``jog.py``.
+``jobs/`` (the job runner, the device commands and the shared device
+control) and ``jog.py``.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from rehap_routines import DEFAULT_LIMITS
 
 from .api import models as api
 from .connection import ConnectionManager, DeviceIdentity
-from .jobs import CommandRefused, DeviceControl, Job, JobRequest, JobRunner, PatientSettings, describe_rejection
+from .jobs import CommandRefused, DeviceCommands, DeviceControl, Job, JobRequest, JobRunner, PatientSettings, describe_rejection
 from .jog import Jogger
 from .protocol import (
     CommandRejected,
@@ -36,10 +37,10 @@ from .protocol import (
     Event,
     FaultRaised,
     HoldReached,
+    PositionSet,
     ResistanceDetected,
     SegmentCompleted,
     StateReport,
-    describe_fault,
 )
 from .protocol.messages import FEMUR_MASK, TIBIA_MASK
 
@@ -64,6 +65,8 @@ _REFUSAL = {
     "limits": "out_of_limits",
     "out_of_limits": "out_of_limits",
     "timeout": "device_rejected",
+    "position_unknown": "position_unknown",
+    "device_position_unknown": "position_unknown",
 }
 
 
@@ -75,6 +78,7 @@ class GatewayService:
         self.connection = ConnectionManager(serial_url, **connection_options)
         self.control = DeviceControl(self.connection)
         self.runner = JobRunner(self.control, self._on_job)
+        self.commands = DeviceCommands(self.control, self.runner)
         self.jogger = Jogger(self.control, self.runner)
         #: configure's controller and patient for capture mode (the Jog command
         #: names only targets and limits)
@@ -151,33 +155,35 @@ class GatewayService:
         return {"job_id": job.job_id, "detail": {"total_s": job.total_ms / 1000, "segments": len(job.compiled.segments)}}
 
     async def _cmd_hold(self, request: api.Hold) -> dict:
-        job = await self.runner.hold()
+        job = await self.commands.hold()
         return {"job_id": job.job_id}
 
     async def _cmd_resume(self, request: api.Resume) -> dict:
-        job = await self.runner.resume()
+        job = await self.commands.resume()
         return {"job_id": job.job_id}
 
     async def _cmd_cancel(self, request: api.Cancel) -> dict:
-        job = await self.runner.cancel()
+        job = await self.commands.cancel()
         return {"job_id": job.job_id}
 
     async def _cmd_estop(self, request: api.Estop) -> dict:
-        job = await self.runner.estop()
+        job = await self.commands.estop()
         return {"job_id": job.job_id if job else None}
 
     async def _cmd_clear_fault(self, request: api.ClearFault) -> dict:
-        report = await self.control.current_report()
-        if report.state != DeviceState.FAULT:
-            raise CommandRefused("no_fault", f"the device is {DeviceState(report.state).name}: no fault to clear")
-        if request.fault_code != report.fault_code:
-            raise CommandRefused("wrong_state", f"the latched fault is {report.fault_code} "
-                                 f"({describe_fault(report.fault_code).name}), not {request.fault_code}")
-        await self.runner.clear_fault()
+        await self.commands.clear_fault(request.fault_code)
         return {}
 
+    async def _cmd_set_position(self, request: api.SetPosition) -> dict:
+        report, event = await self.commands.set_position(request.femur_deg, request.tibia_deg)
+        detail = {"femur_deg": report.femur_position_deg, "tibia_deg": report.tibia_position_deg,
+                  "position_valid": bool(report.position_valid)}
+        if event is not None:
+            detail.update(femur_was_deg=event.femur_was_deg, tibia_was_deg=event.tibia_was_deg)
+        return {"detail": detail}
+
     async def _cmd_discomfort(self, request: api.Discomfort) -> dict:
-        job = await self.runner.discomfort()
+        job = await self.commands.discomfort()
         self._emit(api.DiscomfortEvent(issued_by=request.issued_by, job_id=self._job_id,
                                        message="discomfort: the device backs off and holds"))
         return {"job_id": job.job_id if job else None}
@@ -225,6 +231,13 @@ class GatewayService:
             self._emit(api.HoldReachedEvent(femur_deg=event.femur_deg, tibia_deg=event.tibia_deg, message="hold reached", **common))
         elif isinstance(event, SegmentCompleted):
             self._emit(api.SegmentCompletedEvent(segment_id=event.segment_id, **common))
+        elif isinstance(event, PositionSet):
+            self._emit(api.PositionSetEvent(
+                femur_deg=event.femur_deg, tibia_deg=event.tibia_deg, femur_was_deg=event.femur_was_deg,
+                tibia_was_deg=event.tibia_was_deg, **common,
+                message=f"position set: femur {event.femur_deg:.2f} deg (was {event.femur_was_deg:.2f}), "
+                        f"tibia {event.tibia_deg:.2f} deg (was {event.tibia_was_deg:.2f})",
+            ))
         elif isinstance(event, CommandRejected):
             reason = _reject_name(event.reason)
             self._emit(api.CommandRejectedEvent(rejected_type=event.rejected_type, reason=reason, detail=event.detail,
@@ -240,7 +253,9 @@ class GatewayService:
                 self._emit(api.ConnectionEvent(status="device_reset", boot_id=identity.boot_id, firmware_version=identity.firmware_version,
                                                serial_url=url, message=f"device reset (boot id 0x{identity.boot_id:08x})"))
             self._emit(api.ConnectionEvent(status="connected", boot_id=identity.boot_id, firmware_version=identity.firmware_version,
-                                           serial_url=url, message=f"connected: {identity.firmware_version}"))
+                                           serial_url=url, position_valid=identity.position_valid,
+                                           message=f"connected: {identity.firmware_version}"
+                                           + ("" if identity.position_valid else " (position unknown: set_position needed)")))
         elif kind == "disconnected":
             self._device_state = None
             self._emit(api.ConnectionEvent(status="lost", serial_url=url, message=f"link lost: {detail}"))

@@ -37,6 +37,7 @@ from .models import (
     HistoryQuery,
     HistoryReply,
     JobProgress,
+    SetPosition,
     State,
     parse_event,
     parse_record,
@@ -169,6 +170,16 @@ class GatewayClient:
     async def acommand(self, request: Command, *, timeout_s: float = 5.0) -> CommandReply:
         """:meth:`command` for asyncio code (it waits in a worker thread)."""
         return await asyncio.to_thread(self.command, request, timeout_s=timeout_s)
+
+    def set_position(self, femur_deg: float, tibia_deg: float, *, issued_by: str | None = None,
+                     request_id: str | None = None, timeout_s: float = 5.0) -> CommandReply:
+        """Re-reference the joint angles after a position loss: the therapist
+        confirmed the leg is at these angles now (``State.position_valid`` is
+        False until then, and jobs are refused with ``position_unknown``).
+        Accepted only with no job, the device LOCKED, inside the envelope;
+        the reply's ``detail`` has the angles after and before."""
+        request = SetPosition(femur_deg=femur_deg, tibia_deg=tibia_deg, issued_by=issued_by, request_id=request_id)
+        return self.command(request, timeout_s=timeout_s)
 
     # ------------------------------------------------------------------ history
 

@@ -56,6 +56,7 @@ __all__ = [
     "State",
     "StateChangeEvent",
     "DiscomfortEvent",
+    "PositionSetEvent",
     "StartJob",
     "Hold",
     "Resume",
@@ -65,6 +66,7 @@ __all__ = [
     "Discomfort",
     "Jog",
     "JogKeepalive",
+    "SetPosition",
     "TERMINAL_JOB_STATES",
     "device_state_name",
     "fault_info",
@@ -150,6 +152,10 @@ class State(_Published):
     config_crc: int = 0
     femur: LinkState  # link a
     tibia: LinkState  # link b
+    #: the device knows the joint angles; False after an encoder fault or a
+    #: reset other than power-on, until ``set_position`` (no job can start
+    #: before). None only in records of a gateway that did not report it.
+    position_valid: bool | None = None
 
     @classmethod
     def from_report(
@@ -175,6 +181,7 @@ class State(_Published):
             segment_elapsed_ms=report.segment_elapsed_ms,
             last_completed_segment_id=report.last_completed_segment_id,
             config_crc=report.config_crc,
+            position_valid=bool(report.position_valid),
             femur=LinkState(
                 reference_deg=report.femur_reference_deg,
                 position_deg=report.femur_position_deg,
@@ -258,6 +265,17 @@ class CommandRejectedEvent(_Event):
     detail: int = 0
 
 
+class PositionSetEvent(_Event):
+    """A ``set_position`` took effect: the device now takes the links to be
+    at ``femur_deg`` / ``tibia_deg``; ``*_was_deg`` is what it believed before."""
+
+    kind: Literal["position_set"] = "position_set"
+    femur_deg: float
+    tibia_deg: float
+    femur_was_deg: float
+    tibia_was_deg: float
+
+
 class DiscomfortEvent(_Event):
     """The patient (or therapist) pressed "stop, it hurts"."""
 
@@ -274,6 +292,7 @@ class ConnectionEvent(_Event):
     boot_id: int | None = None
     firmware_version: str | None = None
     serial_url: str | None = None
+    position_valid: bool | None = None  # connected: did the device know its joint angles
 
 
 class CommandEvent(_Event):
@@ -301,6 +320,7 @@ Event = Annotated[
         CommandRejectedEvent,
         DiscomfortEvent,
         ConnectionEvent,
+        PositionSetEvent,
     ],
     Field(discriminator="kind"),
 ]
@@ -389,8 +409,18 @@ class JogKeepalive(_Command):
     command: Literal["jog_keepalive"] = "jog_keepalive"
 
 
+class SetPosition(_Command):
+    """Re-reference the joint angles: the therapist confirmed the leg is at
+    these angles now (after a position loss: an encoder fault, a reset).
+    Only with no job, the device LOCKED, both inside the device envelope."""
+
+    command: Literal["set_position"] = "set_position"
+    femur_deg: float = Field(allow_inf_nan=False)
+    tibia_deg: float = Field(allow_inf_nan=False)
+
+
 Command = Annotated[
-    Union[StartJob, Hold, Resume, Cancel, Estop, ClearFault, Discomfort, Jog, JogKeepalive],
+    Union[StartJob, Hold, Resume, Cancel, Estop, ClearFault, Discomfort, Jog, JogKeepalive, SetPosition],
     Field(discriminator="command"),
 ]
 
@@ -403,6 +433,7 @@ RefusalCode = Literal[
     "out_of_limits",  # the routine or jog target breaks the limits
     "not_connected",  # no device on the link
     "device_rejected",  # the device refused it (reason names RejectReason)
+    "position_unknown",  # the device does not know its joint angles: set_position first
     "timeout",  # no answer in time (set by the client, never sent by the gateway)
     "internal_error",
 ]
