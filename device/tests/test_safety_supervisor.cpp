@@ -114,19 +114,46 @@ TEST_F(SupervisorTest, FollowingErrorWindowScalesWithCommandedSpeed) {
   EXPECT_EQ(run(1), FaultCode::kFollowingError);
 }
 
-TEST_F(SupervisorTest, StallTripsAfterTwoHundredMsOfFullPushWithoutMotion) {
+TEST_F(SupervisorTest, StallTripsAfterTwoHundredMsOnceTheReferenceHasLeft) {
+  // 10 counts per degree: the reference leaves by more than 3 counts at once.
   input_.link[0].duty = 0.30f;
+  input_.link[0].reference_deg = 45.5f;
   EXPECT_EQ(run(periods_for_ms(200) - 1), FaultCode::kNone);
   EXPECT_EQ(run(1), FaultCode::kStall);
 }
 
+TEST_F(SupervisorTest, StallAtAStillReferenceTripsAfterOneSecond) {
+  // Pushing hard where nothing should move: the worm would hold for free.
+  input_.link[0].duty = 0.30f;
+  EXPECT_EQ(run(periods_for_ms(1000) - 1), FaultCode::kNone);
+  EXPECT_EQ(run(1), FaultCode::kStall);
+}
+
+TEST_F(SupervisorTest, StallWaitsForACreepingReferenceToLeaveByThreeCounts) {
+  // 1 deg/s: the reference needs 300 ms to be more than 3 counts away, then
+  // the 200 ms (already elapsed) trip at once: 301 ms, not 200 ms.
+  input_.link[0].duty = 0.6f;
+  int periods = 0;
+  FaultCode code = FaultCode::kNone;
+  while (code == FaultCode::kNone && periods < 1000) {
+    input_.link[0].reference_deg += 1.0f * 0.0025f;
+    code = run(1);
+    ++periods;
+  }
+  EXPECT_EQ(code, FaultCode::kStall);
+  EXPECT_GE(periods, 120);
+  EXPECT_LE(periods, 125);
+}
+
 TEST_F(SupervisorTest, StallIgnoresDutyBelowThirtyPercent) {
   input_.link[0].duty = 0.29f;
+  input_.link[0].reference_deg = 46.0f;
   EXPECT_EQ(run(1000), FaultCode::kNone);
 }
 
 TEST_F(SupervisorTest, StallToleratesTwoCountsButNotSlowRealMotion) {
   input_.link[0].duty = -0.8f;
+  input_.link[0].reference_deg = 44.0f;
   // Two counts of jitter inside the window still count as "not moving".
   for (int i = 0; i < periods_for_ms(200) - 1; ++i) {
     input_.link[0].count = 450 + (i % 3);
@@ -134,6 +161,23 @@ TEST_F(SupervisorTest, StallToleratesTwoCountsButNotSlowRealMotion) {
   }
   input_.link[0].count = 451;
   EXPECT_EQ(run(1), FaultCode::kStall);
+}
+
+TEST_F(SupervisorTest, ALinkFollowingASlowReferenceUnderHeavyLoadIsNotAStall) {
+  // A heavy leg lifted: 90 % duty, the reference accelerating from 0.25 deg/s
+  // (a count every 400 ms) and the link one count behind it all the way (the
+  // fixed 200 ms window tripped here at every loaded move's start and end).
+  input_.link[0].duty = 0.9f;
+  double reference = 45.0;
+  for (int i = 520; i < 2400; ++i) {
+    const double t = i * 0.0025;
+    reference = 45.0 + 0.05 * t * t * t;  // 0.3 deg after 1.8 s, 5.4 deg/s at 6 s
+    input_.link[0].reference_deg = static_cast<float>(reference);
+    input_.link[0].count = static_cast<int32_t>(std::floor(reference * 10.0)) - 1;
+    input_.link[0].measured_deg = static_cast<float>(input_.link[0].count) / 10.0f;
+    input_.link[0].reference_velocity_deg_s = static_cast<float>(0.15 * t * t);
+    ASSERT_EQ(run(1), FaultCode::kNone) << i;
+  }
 }
 
 TEST_F(SupervisorTest, SlowButRealMotionIsNotAStall) {

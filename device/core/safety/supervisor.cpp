@@ -24,7 +24,7 @@ bool SafetyConfig::valid() const {
          positive(following_min_deg) && following_min_deg > kResistanceLagMaxDeg &&
          positive(following_deg_at_vmax) &&
          following_time_ms > 0 && positive(stall_duty) && stall_duty <= 1.0f &&
-         stall_time_ms > 0 && stall_counts >= 0 && positive(runaway_duty) &&
+         stall_time_ms > 0 && stall_rest_time_ms >= stall_time_ms && stall_counts >= 0 && positive(runaway_duty) &&
          runaway_duty <= 1.0f && positive(runaway_speed_deg_s) && runaway_time_ms > 0 &&
          encoder_jump_counts > 0 && positive(encoder_jump_speed_deg_s) && host_hold_ms > 0 &&
          host_fault_ms > host_hold_ms;
@@ -156,7 +156,12 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
   }
 
   // Stall: the window restarts whenever the link moved more than
-  // stall_counts since it began, so slow but real motion never trips.
+  // stall_counts since it began, so real motion, however slow, never trips.
+  // It trips at stall_time_ms once the reference is more than stall_counts
+  // + 1 counts away (the link should be moving and is not), else at
+  // stall_rest_time_ms: a slow reference (every smooth move starts and ends
+  // slowly, and a heavy leg needs well over stall_duty to be lifted at all)
+  // is followed count by count, each count in its own window.
   const bool pushing = abs_f(s.duty) >= config_.stall_duty;
   if (pushing && m.stall.active) {
     const int64_t moved = abs_i64(count_step(s.count, m.stall_anchor_count));
@@ -165,7 +170,10 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
     }
   }
   if (pushing && !m.stall.active) m.stall_anchor_count = s.count;
-  if (m.stall.update(pushing, now) >= config_.stall_time_ms) {
+  const uint32_t stalled_ms = m.stall.update(pushing, now);
+  const float behind_counts = abs_f(s.reference_deg - s.measured_deg) * abs_f(counts_per_deg_[i]);
+  const bool reference_left = behind_counts > static_cast<float>(config_.stall_counts + 1);
+  if ((reference_left && stalled_ms >= config_.stall_time_ms) || stalled_ms >= config_.stall_rest_time_ms) {
     r.code = FaultCode::kStall;
     r.value = s.duty;
     return r;

@@ -42,9 +42,14 @@ struct SafetyConfig {
   float following_min_deg = 4.0f;
   float following_deg_at_vmax = 8.0f;
   uint32_t following_time_ms = 100;
-  // Stall: |duty| >= stall_duty with no more than stall_counts of motion.
+  // Stall: |duty| >= stall_duty with no more than stall_counts of motion,
+  // for stall_time_ms while the reference is more than stall_counts + 1
+  // counts away (it left, the link did not follow), or for
+  // stall_rest_time_ms whatever the reference does (pushing hard at a still
+  // or creeping reference: the worm holds a leg for free).
   float stall_duty = 0.30f;
   uint32_t stall_time_ms = 200;
+  uint32_t stall_rest_time_ms = 1000;
   int32_t stall_counts = 2;
   // Runaway: duty and velocity of opposite signs, both clearly non-zero.
   float runaway_duty = 0.25f;

@@ -125,9 +125,22 @@ int candidates(const StickSlipJoint& j, double free_speed, bool inertial, Mode o
   const int first = free_speed < 0.0 ? -1 : +1;
   for (const int s : {first, -first}) {
     if (inertial) {
-      out[n++] = Mode{s, Slide::kDrive};
-      out[n++] = Mode{s, Slide::kOver};
-      out[n++] = Mode{s, Slide::kDriveStatic};
+      // The branch the static load implies first. Where the load overhauls
+      // the gear, a "driving" solution can also be consistent, the leg's
+      // own inertial torque feeding the mesh friction that accelerates it
+      // (the ill-posed case again): tried first, it let an overhauled joint
+      // jump from rest to 20 deg/s within a few milliseconds of breaking
+      // loose, although its friction had barely been exceeded.
+      const double g = s > 0 ? j.gear_load_up : j.gear_load_down;
+      if (s * g >= 0.0) {
+        out[n++] = Mode{s, Slide::kDrive};
+        out[n++] = Mode{s, Slide::kOver};
+        out[n++] = Mode{s, Slide::kDriveStatic};
+      } else {
+        out[n++] = Mode{s, Slide::kOver};
+        out[n++] = Mode{s, Slide::kDrive};
+        out[n++] = Mode{s, Slide::kDriveStatic};
+      }
     } else {
       out[n++] = Mode{s, Slide::kOver};
     }
