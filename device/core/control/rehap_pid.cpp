@@ -70,7 +70,8 @@ RehapPid::Config RehapPid::tibia_defaults() {
   c.kd_per_deg_s = 0.0015f;
   c.kv_ff_per_deg_s = 1.0f / 293.0f;
   c.stall_torque_nm = 16.8f;
-  c.creep_speed_deg_s = 5.0f;
+  c.creep_speed_deg_s = 2.0f;
+  c.max_release_duty_s = 40.0f;
   c.catch_speed_deg_s = 7.0f;
   c.breakaway_rate_duty_s = 0.6f;  // 1 % of duty is 3 deg/s on the direct-drive knee
   c.gravity_lower_gain = 0.05f;
@@ -105,6 +106,7 @@ void RehapPid::reset() {
   broke_loose_ = false;
   slewing_ = false;
   stopped_s_ = 0.0f;
+  racing_ = false;
 }
 
 // Direction of motion in [-1, 1], smoothed over direction_band_deg_s.
@@ -269,13 +271,17 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
     // likely just after breaking loose): give the integral back at the
     // race_bleed rate, long before the overspeed monitor (1.2 v_max, 20 ms).
     const float commanded_speed = creeping ? config_.catch_speed_deg_s : abs_f(sample.reference_deg_s);
-    if (!is_zero(w) && sign_f(sample.measured_deg_s) == sign_f(w) &&
-        gt_f(abs_f(sample.measured_deg_s) - commanded_speed, config_.race_margin_deg_s)) {
-      candidate_integral -= sign_f(w) * config_.race_bleed_duty_s * dt_s;
-    }
+    const bool racing = !is_zero(w) && sign_f(sample.measured_deg_s) == sign_f(w) &&
+                        gt_f(abs_f(sample.measured_deg_s) - commanded_speed, config_.race_margin_deg_s);
+    if (racing) candidate_integral -= sign_f(w) * config_.race_bleed_duty_s * dt_s;
+    racing_ = racing && lowering_;
     candidate_integral = clamp_f(candidate_integral, -config_.integral_limit_duty, config_.integral_limit_duty);
-    const float unclamped =
-        catching_ || !creeping ? compensate_deadzone(feedforward_ + proportional + candidate_integral) : 0.0f;
+    // Racing while lowering: the worm's stiction let go (the knee jumps from
+    // rest to 20 deg/s within a count) and only cutting the drive stops it
+    // in time: the worm brakes the link within a few milliseconds.
+    const float unclamped = racing_ ? 0.0f
+                            : catching_ || !creeping ? compensate_deadzone(feedforward_ + proportional + candidate_integral)
+                                                     : 0.0f;
     saturated_ = gt_f(abs_f(unclamped), config_.max_duty);
     // Conditional integration: accept the new integral unless saturated in
     // the direction the error pushes.

@@ -147,6 +147,7 @@ class RehapPid final : public Controller {
   bool slewing_ = false;
   float stopped_s_ = 0.0f;
   bool lowering_ = false;
+  bool racing_ = false;
   float last_measured_deg_ = 0.0f;
   float burst_start_deg_ = 0.0f;
 };
