@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 REHAP := $(VENV)/bin/rehap
-PACKAGES := routines gateway
+PACKAGES := routines gateway webapp
 DEVICE_BUILD := build/device
 INSTALLED := $(VENV)/.installed
 

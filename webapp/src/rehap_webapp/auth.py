@@ -1,0 +1,236 @@
+"""Accounts and access: argon2 passwords, session cookies with a CSRF token,
+admin-issued Bearer tokens, roles, login throttling.
+
+Roles: ``admin`` (accounts and tokens), ``therapist`` (patients, routines,
+and everything that can move a limb), ``observer`` (reads). Any signed-in
+principal may press e-stop. A route's access is the :class:`Require`
+dependency it declares; the authorization tests read it from the route
+table, so a route without one is public by construction.
+
+Browser: ``POST /api/auth/login`` sets ``rehap_session`` (HttpOnly,
+SameSite=Strict, Secure) and ``rehap_csrf`` (readable by the page); every
+state-changing request authenticated by the cookie must repeat the CSRF
+token in the ``X-CSRF-Token`` header (double submit, checked against the
+session's own token). Clinic systems send ``Authorization: Bearer TOKEN``
+and need no CSRF token (a browser never adds that header by itself).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+import threading
+import time
+from collections import defaultdict, deque
+from dataclasses import dataclass
+from typing import Iterator
+
+from argon2 import PasswordHasher
+from argon2.exceptions import InvalidHashError, VerificationError
+from fastapi import Depends, HTTPException, WebSocketException, status
+from starlette.requests import HTTPConnection
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from .db.models import ROLES, ApiToken, User, WebSession
+
+__all__ = [
+    "ANY_ROLE", "CSRF_COOKIE", "CSRF_HEADER", "Principal", "Require", "SESSION_COOKIE", "Throttle",
+    "authenticate", "create_user", "db_session", "hash_secret", "new_secret",
+]
+
+SESSION_COOKIE = "rehap_session"
+CSRF_COOKIE = "rehap_csrf"
+CSRF_HEADER = "X-CSRF-Token"
+ANY_ROLE = ROLES
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+MIN_PASSWORD_LENGTH = 10
+
+_hasher = PasswordHasher()
+# Verifying against this when the user does not exist costs what a real check costs.
+_DUMMY_HASH = _hasher.hash(secrets.token_urlsafe(16))
+
+
+def new_secret() -> str:
+    return secrets.token_urlsafe(32)
+
+
+def hash_secret(secret: str) -> str:
+    """Session and token secrets are random 256-bit strings: SHA-256 is enough to store them."""
+    return hashlib.sha256(secret.encode()).hexdigest()
+
+
+def hash_password(password: str) -> str:
+    return _hasher.hash(password)
+
+
+def verify_password(stored_hash: str, password: str) -> bool:
+    try:
+        return _hasher.verify(stored_hash, password)
+    except (VerificationError, InvalidHashError):
+        return False
+
+
+def check_password_rules(password: str) -> None:
+    if len(password) < MIN_PASSWORD_LENGTH:
+        raise ValueError(f"the password must have at least {MIN_PASSWORD_LENGTH} characters")
+
+
+def create_user(db: Session, username: str, role: str, password: str) -> User:
+    """Adds a user (the caller commits); ValueError saying why if it cannot."""
+    if role not in ROLES:
+        raise ValueError(f"role {role!r} is not one of {', '.join(ROLES)}")
+    if not username or len(username) > 64 or not username.replace("-", "").replace("_", "").replace(".", "").isalnum():
+        raise ValueError("a user name is 1-64 letters, digits, '.', '-' or '_'")
+    check_password_rules(password)
+    if db.scalar(select(User).where(User.username == username)) is not None:
+        raise ValueError(f"a user named {username!r} already exists")
+    user = User(username=username, password_hash=hash_password(password), role=role, created_s=time.time())
+    db.add(user)
+    return user
+
+
+@dataclass(frozen=True)
+class Principal:
+    """Who is asking: a signed-in user (``via="session"``) or a token (``via="token"``)."""
+
+    name: str
+    role: str
+    via: str
+    user_id: int | None = None
+    session_id: int | None = None
+    csrf_token: str | None = None
+
+
+def db_session(request: HTTPConnection) -> Iterator[Session]:
+    """One database session per request; what a handler does not commit is rolled back."""
+    with request.app.state.db.sessions() as session:
+        yield session
+
+
+def authenticate(request: HTTPConnection, db: Session) -> Principal | None:
+    """The principal of a request (Bearer token first, then the session cookie), or None."""
+    now = time.time()
+    header = request.headers.get("authorization", "")
+    if header:
+        scheme, _, secret = header.partition(" ")
+        if scheme.lower() != "bearer" or not secret.strip():
+            return None
+        token = db.scalar(select(ApiToken).where(ApiToken.secret_hash == hash_secret(secret.strip())))
+        if token is None or token.revoked or (token.expires_s is not None and token.expires_s < now):
+            return None
+        return Principal(name=f"token:{token.name}", role=token.role, via="token")
+    cookie = request.cookies.get(SESSION_COOKIE)
+    if not cookie:
+        return None
+    session = db.scalar(select(WebSession).where(WebSession.secret_hash == hash_secret(cookie)))
+    if session is None or session.expires_s < now or session.user.disabled:
+        return None
+    return Principal(name=session.user.username, role=session.user.role, via="session", user_id=session.user_id,
+                     session_id=session.id, csrf_token=session.csrf_token)
+
+
+class Require:
+    """Dependency: a signed-in principal with one of ``roles`` (and, for a
+    cookie on a state-changing request, the right CSRF header)."""
+
+    def __init__(self, *roles: str) -> None:
+        unknown = set(roles) - set(ROLES)
+        if unknown or not roles:
+            raise ValueError(f"unknown roles {unknown}")
+        self.roles = frozenset(roles)
+
+    def __repr__(self) -> str:
+        return f"Require({', '.join(sorted(self.roles))})"
+
+    def __call__(self, request: HTTPConnection, db: Session = Depends(db_session)) -> Principal:
+        websocket = request.scope["type"] == "websocket"
+
+        def refuse(code: int, reason: str, **headers: str) -> Exception:
+            if websocket:  # closes the handshake with 4401 / 4403 and the reason
+                return WebSocketException(code=4000 + code, reason=reason)
+            return HTTPException(code, reason, headers=headers or None)
+
+        principal = authenticate(request, db)
+        if principal is None:
+            raise refuse(status.HTTP_401_UNAUTHORIZED,
+                         "not signed in: log in (POST /api/auth/login) or send Authorization: Bearer TOKEN",
+                         **{"WWW-Authenticate": "Bearer"})
+        if principal.via == "session" and websocket and not _same_origin(request):
+            raise refuse(status.HTTP_403_FORBIDDEN,
+                         f"a cookie-authenticated WebSocket must come from this site (Origin {request.headers.get('origin')!r})")
+        if principal.via == "session" and not websocket and request.scope["method"] not in SAFE_METHODS:
+            sent = request.headers.get(CSRF_HEADER, "")
+            if not sent or not hmac.compare_digest(sent, principal.csrf_token or ""):
+                raise refuse(status.HTTP_403_FORBIDDEN, f"missing or wrong {CSRF_HEADER} header (the csrf_token from login)")
+        if principal.role not in self.roles:
+            raise refuse(status.HTTP_403_FORBIDDEN,
+                         f"this needs the {' or '.join(sorted(self.roles))} role; {principal.name} is {principal.role}")
+        return principal
+
+
+def _same_origin(request: HTTPConnection) -> bool:
+    origin = request.headers.get("origin")
+    if not origin:
+        return False
+    host = request.headers.get("host", "")
+    allowed = {f"http://{host}", f"https://{host}", *request.app.state.settings.allowed_origins}
+    return origin in allowed
+
+
+class Throttle:
+    """Failed logins per key (user name, client address) in a sliding window;
+    a key with too many is locked out for a while. In memory: a restart
+    forgets, which only ever unlocks."""
+
+    def __init__(self, max_failures: int, window_s: float, lockout_s: float) -> None:
+        self.max_failures = max_failures
+        self.window_s = window_s
+        self.lockout_s = lockout_s
+        self._failures: dict[str, deque[float]] = defaultdict(deque)
+        self._locked_until: dict[str, float] = {}
+        self._lock = threading.Lock()
+
+    def retry_after_s(self, *keys: str) -> float:
+        """Seconds until these keys may try again (0 = now)."""
+        now = time.monotonic()
+        with self._lock:
+            return max([self._locked_until.get(k, 0.0) - now for k in keys] + [0.0])
+
+    def failed(self, *keys: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            for key in keys:
+                failures = self._failures[key]
+                failures.append(now)
+                while failures and failures[0] < now - self.window_s:
+                    failures.popleft()
+                if len(failures) >= self.max_failures:
+                    self._locked_until[key] = now + self.lockout_s
+                    failures.clear()
+
+    def succeeded(self, key: str) -> None:
+        with self._lock:
+            self._failures.pop(key, None)
+
+
+def check_login(db: Session, username: str, password: str) -> User | None:
+    user = db.scalar(select(User).where(User.username == username))
+    if user is None:
+        verify_password(_DUMMY_HASH, password)
+        return None
+    if not verify_password(user.password_hash, password) or user.disabled:
+        return None
+    return user
+
+
+def create_first_admin(db: Session, username: str = "admin") -> str | None:
+    """If there is no user at all: an admin with a generated password, which
+    is returned (to be printed once; only its hash is kept). None otherwise."""
+    if db.scalar(select(User.id).limit(1)) is not None:
+        return None
+    password = secrets.token_urlsafe(15)
+    create_user(db, username, "admin", password)
+    db.commit()
+    return password

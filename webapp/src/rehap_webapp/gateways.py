@@ -1,0 +1,176 @@
+"""The webapp's one Zenoh session: which devices are present, each one's
+latest state and job, commands to them, and the feed the recorder and the
+live push read.
+
+The session is a Zenoh client of the gateway's router (``ZenohSettings``
+from the same flags as every other command: scouting off, loopback by
+default). It is opened in a thread that keeps trying, so the webapp can
+start before the gateway. Presence comes from the gateways' liveliness
+tokens (``rehap/*/alive``). Zenoh's callbacks only queue work; a worker
+thread declares the per-device subscriptions.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from rehap_gateway.api.client import GatewayClient, Subscription, open_session, watch_presence
+from rehap_gateway.api.models import Command, CommandReply, JobProgress, State
+from rehap_gateway.api.zenoh_config import ZenohSettings
+
+__all__ = ["DeviceHub", "DeviceView"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class DeviceView:
+    device_id: str
+    present: bool = False
+    state: State | None = None
+    job: JobProgress | None = None
+    last_seen_s: float | None = None
+
+
+Listener = Callable[[str, Any], None]  # (device_id, record or {"presence": bool})
+
+
+class DeviceHub:
+    def __init__(self, zenoh: ZenohSettings | None) -> None:
+        self.zenoh = zenoh
+        self.session: Any = None
+        self._views: dict[str, DeviceView] = {}
+        self._clients: dict[str, GatewayClient] = {}
+        self._lock = threading.Lock()
+        self._listeners: list[Listener] = []
+        self._on_device: list[Callable[[GatewayClient], None]] = []
+        self._work: queue.Queue[tuple[str, bool] | None] = queue.Queue()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._presence: Subscription | None = None
+
+    # ------------------------------------------------------------------ wiring
+
+    def add_listener(self, listener: Listener) -> None:
+        self._listeners.append(listener)
+
+    def on_device(self, callback: Callable[[GatewayClient], None]) -> None:
+        """``callback(client)`` once per device, the first time it is present (worker thread)."""
+        self._on_device.append(callback)
+
+    def start(self) -> None:
+        if self.zenoh is None or self._thread is not None:
+            return
+        self._thread = threading.Thread(target=self._run, name="rehap-web-zenoh", daemon=True)
+        self._thread.start()
+
+    @property
+    def connected(self) -> bool:
+        return self.session is not None
+
+    def wait_connected(self, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not self.connected and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return self.connected
+
+    def close(self) -> None:
+        self._stop.set()
+        self._work.put(None)
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+        with self._lock:
+            clients = list(self._clients.values())
+            self._clients.clear()
+        for client in clients:
+            client.close()
+        if self._presence is not None:
+            self._presence.close()
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    # ------------------------------------------------------------------ worker
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                session = open_session(self.zenoh, connect_timeout_s=2.0)  # type: ignore[arg-type]
+                break
+            except ConnectionError as error:
+                log.info("waiting for the Zenoh router: %s", error)
+                self._stop.wait(0.5)
+        else:
+            return
+        if self._stop.is_set():
+            session.close()
+            return
+        self.session = session
+        self._presence = watch_presence(session, lambda device_id, alive: self._work.put((device_id, alive)))
+        while not self._stop.is_set():
+            item = self._work.get()
+            if item is None:
+                break
+            self._presence_changed(*item)
+
+    def _presence_changed(self, device_id: str, alive: bool) -> None:
+        with self._lock:
+            view = self._views.setdefault(device_id, DeviceView(device_id))
+            view.present = alive
+            new = alive and device_id not in self._clients
+            if new:
+                client = GatewayClient(self.session, device_id)
+                self._clients[device_id] = client
+        if new:
+            client.on_any(lambda record: self._record(device_id, record))
+            for callback in self._on_device:
+                try:
+                    callback(client)
+                except Exception:
+                    log.exception("device callback failed for %s", device_id)
+        self._notify(device_id, {"presence": alive})
+
+    def _record(self, device_id: str, record: Any) -> None:
+        view = self._views.get(device_id)
+        if view is not None:
+            view.last_seen_s = time.time()
+            if isinstance(record, State):
+                view.state = record
+            elif isinstance(record, JobProgress):
+                view.job = record
+        self._notify(device_id, record)
+
+    def _notify(self, device_id: str, item: Any) -> None:
+        for listener in self._listeners:
+            try:
+                listener(device_id, item)
+            except Exception:
+                log.exception("listener failed")
+
+    # ------------------------------------------------------------------ reads and commands
+
+    def views(self) -> list[DeviceView]:
+        with self._lock:
+            return sorted(self._views.values(), key=lambda v: v.device_id)
+
+    def view(self, device_id: str) -> DeviceView | None:
+        with self._lock:
+            return self._views.get(device_id)
+
+    def client(self, device_id: str) -> GatewayClient | None:
+        if self.session is None:
+            return None
+        with self._lock:
+            return self._clients.get(device_id) or GatewayClient(self.session, device_id)
+
+    def command(self, device_id: str, request: Command, timeout_s: float) -> CommandReply:
+        client = self.client(device_id)
+        if client is None:
+            return CommandReply.refuse(request, "not_connected", "the webapp is not connected to Zenoh (no gateway router reachable)",
+                                       device_id=device_id)
+        return client.command(request, timeout_s=timeout_s)

@@ -1,0 +1,142 @@
+"""``/api/live``: a WebSocket pushing device state, job progress and events.
+
+    ws://127.0.0.1:8080/api/live?devices=rig-1&state_hz=10
+
+Authenticated like the rest: the session cookie (then the ``Origin`` must be
+this site's, or one of ``allowed_origins``) or ``Authorization: Bearer``.
+Messages are JSON: first ``{"topic": "hello", "state_hz", "devices"}``, then
+the gateway's records as published (``topic`` ``state`` / ``job`` /
+``event``, gateway/README.md) and ``{"topic": "presence", "device_id",
+"present"}``. State and job progress are throttled to ``state_hz`` per
+device (the latest wins; a job's change of state is sent at once); events
+are never dropped unless the client falls more than 1000 behind. The client
+may send ``{"state_hz": 5}`` or ``{"devices": ["rig-1"]}`` at any time.
+
+Zenoh's threads hand records to the event loop (``call_soon_threadsafe``),
+where each client keeps only the newest state per device.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+from typing import Any
+
+from fastapi import APIRouter, Depends, Query, WebSocket, WebSocketDisconnect
+
+from .auth import ANY_ROLE, Principal, Require
+
+__all__ = ["LiveHub", "router"]
+
+log = logging.getLogger(__name__)
+router = APIRouter(tags=["live"])
+MAX_QUEUED = 1000
+
+
+class _Client:
+    def __init__(self, websocket: WebSocket, devices: set[str] | None, state_hz: float) -> None:
+        self.websocket = websocket
+        self.devices = devices
+        self.state_hz = state_hz
+        self.latest: dict[tuple[str, str], Any] = {}  # (device, topic) -> newest state / job record
+        self.job_states: dict[str, str] = {}
+        self.queue: asyncio.Queue[dict[str, Any]] = asyncio.Queue(MAX_QUEUED)
+        self.dropped = 0
+
+    def offer(self, device_id: str, item: Any) -> None:
+        if self.devices is not None and device_id not in self.devices:
+            return
+        if isinstance(item, dict):  # presence
+            self._put({"topic": "presence", "device_id": device_id, "present": item["presence"]})
+            return
+        if item.topic == "job" and self.job_states.get(device_id) != item.state:
+            self.job_states[device_id] = item.state
+            self.latest.pop((device_id, "job"), None)
+            self._put(item.model_dump(mode="json"))
+        elif item.topic in ("state", "job"):
+            self.latest[(device_id, item.topic)] = item
+        else:
+            self._put(item.model_dump(mode="json"))
+
+    def _put(self, message: dict[str, Any]) -> None:
+        if self.queue.full():
+            self.queue.get_nowait()
+            self.dropped += 1
+        self.queue.put_nowait(message)
+
+    async def send_loop(self) -> None:
+        next_due = time.monotonic()
+        while True:
+            wait = max(0.0, next_due - time.monotonic())
+            try:
+                message = await asyncio.wait_for(self.queue.get(), timeout=wait)
+                await self.websocket.send_text(json.dumps(message))
+            except asyncio.TimeoutError:
+                pass
+            if time.monotonic() >= next_due:
+                latest, self.latest = self.latest, {}
+                for record in latest.values():
+                    await self.websocket.send_text(record.model_dump_json())
+                next_due = time.monotonic() + 1.0 / self.state_hz
+
+
+class LiveHub:
+    """The clients connected now; fed from Zenoh threads through the event loop."""
+
+    def __init__(self) -> None:
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.clients: set[_Client] = set()
+
+    def attach(self, loop: asyncio.AbstractEventLoop) -> None:
+        self.loop = loop
+
+    def publish(self, device_id: str, item: Any) -> None:
+        """From any thread."""
+        loop = self.loop
+        if loop is not None and self.clients and not loop.is_closed():
+            loop.call_soon_threadsafe(self._fan_out, device_id, item)
+
+    def _fan_out(self, device_id: str, item: Any) -> None:
+        for client in list(self.clients):
+            client.offer(device_id, item)
+
+
+def _parse_devices(text: str | None) -> set[str] | None:
+    return {d.strip() for d in text.split(",") if d.strip()} if text else None
+
+
+@router.websocket("/api/live")
+async def live(websocket: WebSocket, devices: str | None = Query(default=None, max_length=2000),
+               state_hz: float = Query(default=2.0, gt=0, le=100),
+               _who: Principal = Depends(Require(*ANY_ROLE))) -> None:
+    settings = websocket.app.state.settings
+    hub: LiveHub = websocket.app.state.live
+    await websocket.accept()
+    client = _Client(websocket, _parse_devices(devices), min(state_hz, settings.ws_max_state_hz))
+    hub.clients.add(client)
+    sender = asyncio.create_task(client.send_loop())
+    try:
+        await websocket.send_text(json.dumps({"topic": "hello", "state_hz": client.state_hz,
+                                              "devices": sorted(client.devices) if client.devices else None}))
+        while True:
+            text = await websocket.receive_text()
+            try:
+                request = json.loads(text)
+                if "state_hz" in request:
+                    rate = float(request["state_hz"])
+                    if not 0 < rate <= 100:
+                        raise ValueError("state_hz must be above 0 and at most 100")
+                    client.state_hz = min(rate, settings.ws_max_state_hz)
+                if "devices" in request:
+                    client.devices = set(request["devices"]) if request["devices"] else None
+                client._put({"topic": "settings", "state_hz": client.state_hz,
+                             "devices": sorted(client.devices) if client.devices else None})
+            except (ValueError, TypeError, AttributeError) as error:
+                client._put({"topic": "error", "detail": f"not understood: {error}"})
+    except WebSocketDisconnect:
+        pass
+    finally:
+        hub.clients.discard(client)
+        sender.cancel()

@@ -1,0 +1,260 @@
+"""Stores every run from the gateway's Zenoh stream, with no gap.
+
+Per device, one ``GatewayClient.follow()`` feed: gap-free and in ``seq``
+order, holes in the live stream refilled from the gateway's ``history``.
+Records whose ``job_id`` is one of our runs go to ``run_records``, in
+transactions of at most ~100 ms of records, together with the run's
+progress and final state; nothing else is kept.
+
+After a restart (even a SIGKILL) the runs that were not finished are
+loaded, and each device's feed starts after the last record stored for
+them, so the part the webapp missed is backfilled from the gateway's
+recording before going live. Records already stored (``seq`` ≤ the run's
+last) are skipped. What the gateway can no longer give (pruned by its
+retention) is stored on the run as a gap, never silently skipped.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from sqlalchemy import func, insert, select
+
+from rehap_gateway.api.client import GatewayClient
+from rehap_gateway.api.models import TERMINAL_JOB_STATES, HistoryQuery, JobProgress, JobTransitionEvent, State
+
+from .db.engine import Database
+from .db.models import Run, RunRecord
+
+__all__ = ["RunRecorder"]
+
+log = logging.getLogger(__name__)
+BATCH_S = 0.1
+
+
+@dataclass
+class _Job:
+    device_id: str
+    run_id: int
+    last_seq: int = 0
+
+
+@dataclass
+class _Starting:
+    """A device whose start command is under way: the job id is the gateway's,
+    known only from its reply, so the device's records of unknown jobs wait."""
+
+    count: int = 0
+    held: list[Any] = field(default_factory=list)
+
+
+def _row(run_id: int, record: Any) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "run_id": run_id, "seq": record.seq, "topic": record.topic, "kind": getattr(record, "kind", None),
+        "gateway_time_s": record.gateway_time_s, "device_time_us": getattr(record, "device_time_us", None),
+        "payload": record.model_dump_json(),
+    }
+    if isinstance(record, State):
+        row.update(device_state=record.state,
+                   femur_reference_deg=record.femur.reference_deg, femur_position_deg=record.femur.position_deg,
+                   femur_velocity_deg_s=record.femur.velocity_deg_s,
+                   tibia_reference_deg=record.tibia.reference_deg, tibia_position_deg=record.tibia.position_deg,
+                   tibia_velocity_deg_s=record.tibia.velocity_deg_s)
+    return row
+
+
+class RunRecorder:
+    def __init__(self, db: Database) -> None:
+        self.db = db
+        self._jobs: dict[str, _Job] = {}
+        self._starting: dict[str, _Starting] = {}
+        self._lock = threading.Lock()
+        self._inbox: queue.Queue[Any] = queue.Queue()
+        self._stop = threading.Event()
+        self._busy = threading.Event()
+        self._thread = threading.Thread(target=self._writer, name="rehap-web-recorder", daemon=True)
+        self.written = 0
+        self._last_batch: list[Any] = []
+
+    def start(self) -> None:
+        """Loads the runs that were not finished, then starts writing."""
+        with self.db.sessions() as session:
+            unfinished = session.execute(
+                select(Run.id, Run.job_id, Run.device_id, func.max(RunRecord.seq))
+                .outerjoin(RunRecord, RunRecord.run_id == Run.id)
+                .where(Run.state.not_in(TERMINAL_JOB_STATES)).group_by(Run.id)
+            ).all()
+        with self._lock:
+            for run_id, job_id, device_id, last_seq in unfinished:
+                self._jobs[job_id] = _Job(device_id, run_id, last_seq or 0)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._inbox.put(None)
+        if self._thread.is_alive():
+            self._thread.join(timeout=10)
+
+    # ------------------------------------------------------------------ runs
+
+    def expect(self, device_id: str) -> None:
+        """Before a start command: hold the device's records of jobs not yet known."""
+        with self._lock:
+            self._starting.setdefault(device_id, _Starting()).count += 1
+
+    def bind(self, device_id: str, job_id: str, run_id: int) -> None:
+        """The run row is committed: the job's records (those held too) are written."""
+        with self._lock:
+            self._jobs[job_id] = _Job(device_id, run_id)
+            held = self._done_starting(device_id)
+        self._inbox.put(held)
+
+    def forget(self, device_id: str) -> None:
+        """The start was refused (or failed)."""
+        with self._lock:
+            self._done_starting(device_id)
+
+    def _done_starting(self, device_id: str) -> list[Any]:
+        starting = self._starting.get(device_id)
+        if starting is None:
+            return []
+        starting.count -= 1
+        held = starting.held
+        if starting.count <= 0:
+            del self._starting[device_id]
+        else:
+            starting.held = list(held)
+        return held
+
+    def idle(self, timeout_s: float = 5.0) -> bool:
+        """True once every record received so far is written (tests, shutdown)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self._inbox.empty() and not self._busy.is_set():
+                return True
+            time.sleep(0.01)
+        return False
+
+    # ------------------------------------------------------------------ feeds
+
+    def attach(self, client: GatewayClient) -> None:
+        """Follows a device: from after the last stored record of its unfinished runs, else live."""
+        with self._lock:
+            mine = [(job_id, job) for job_id, job in self._jobs.items() if job.device_id == client.device_id]
+        starts = []
+        for job_id, job in mine:
+            if job.last_seq:
+                starts.append(job.last_seq)
+            else:  # killed before its first record was stored: from the job's first record
+                reply = client.history(HistoryQuery(job_id=job_id, limit=1))
+                if not reply.error and reply.records:
+                    starts.append(reply.records[0].seq - 1)
+        after = min(starts) if starts else None
+        log.info("recording %s from %s", client.device_id, "live" if after is None else f"seq {after}")
+        client.follow(lambda record, _live: self._inbox.put(record), after_seq=after,
+                      on_gap=lambda first, last: self._inbox.put(("gap", client.device_id, first, last)))
+
+    # ------------------------------------------------------------------ writer
+
+    def _writer(self) -> None:
+        retry: list[Any] = []
+        while not self._stop.is_set():
+            try:
+                first = self._inbox.get(timeout=0.5)
+            except queue.Empty:
+                if not retry:
+                    continue
+                first = ()
+            self._busy.set()
+            batch = retry + [first]
+            deadline = time.monotonic() + BATCH_S
+            while time.monotonic() < deadline:
+                try:
+                    batch.append(self._inbox.get(timeout=max(0.0, deadline - time.monotonic())))
+                except queue.Empty:
+                    break
+            try:
+                self._write(self._flatten(batch))
+                retry = []
+            except Exception:
+                log.exception("writing run records failed; the batch is retried")
+                retry = list(self._last_batch)
+                self._stop.wait(0.5)
+            finally:
+                self._busy.clear()
+
+    @staticmethod
+    def _flatten(batch: list[Any]) -> list[Any]:
+        items: list[Any] = []
+        for item in batch:
+            if isinstance(item, list):
+                items.extend(item)
+            elif item is not None and item != ():
+                items.append(item)
+        return items
+
+    def _write(self, batch: list[Any]) -> None:
+        """One transaction; the in-memory cursors move only once it committed."""
+        self._last_batch = batch  # what a failed transaction must retry
+        rows: list[dict[str, Any]] = []
+        updates: dict[int, dict[str, Any]] = {}
+        gaps: list[tuple[str, int, int]] = []
+        last_seq: dict[str, int] = {}
+        seen: set[tuple[str, int]] = set()
+        with self._lock:
+            for item in sorted(batch, key=lambda i: (0, 0) if isinstance(i, tuple) else (1, i.seq)):
+                if isinstance(item, tuple):
+                    gaps.append(item[1:])
+                    continue
+                job = self._jobs.get(item.job_id) if item.job_id else None
+                if job is None:
+                    starting = self._starting.get(item.device_id)
+                    if starting is not None and item.job_id and len(starting.held) < 100_000:
+                        starting.held.append(item)
+                    continue
+                if item.seq <= last_seq.get(item.job_id, job.last_seq) or (item.job_id, item.seq) in seen:
+                    continue
+                seen.add((item.job_id, item.seq))
+                last_seq[item.job_id] = item.seq
+                rows.append(_row(job.run_id, item))
+                update = updates.setdefault(job.run_id, {})
+                if isinstance(item, JobProgress):
+                    update.update(progress=item.progress, state=item.state)
+                    if item.state in TERMINAL_JOB_STATES and item.reason:
+                        update["reason"] = item.reason
+                elif isinstance(item, JobTransitionEvent):  # the reason of the latest transition
+                    update.update(state=item.current, reason=item.reason)
+                if update.get("state") in TERMINAL_JOB_STATES:
+                    update.setdefault("ended_s", item.gateway_time_s)
+            gap_runs = [(job.run_id, first, last) for device_id, first, last in gaps
+                        for job in self._jobs.values() if job.device_id == device_id]
+        if rows or gap_runs:
+            with self.db.transaction() as session:
+                if rows:
+                    session.execute(insert(RunRecord), rows)
+                for run_id, update in updates.items():
+                    run = session.get(Run, run_id)
+                    if run is None:
+                        continue
+                    if run.state in TERMINAL_JOB_STATES:  # a final state is never changed back
+                        update.pop("state", None)
+                        update.pop("ended_s", None)
+                    for key, value in update.items():
+                        setattr(run, key, value)
+                for run_id, first, last in gap_runs:
+                    run = session.get(Run, run_id)
+                    if run is not None and run.state not in TERMINAL_JOB_STATES:
+                        run.gaps = [*run.gaps, [first, last]]
+        with self._lock:
+            for job_id, seq in last_seq.items():
+                if job_id in self._jobs:
+                    self._jobs[job_id].last_seq = seq
+        self.written += len(rows)
+        if gap_runs:
+            log.warning("the gateway could no longer give records %s", json.dumps(gap_runs))

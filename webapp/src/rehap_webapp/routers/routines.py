@@ -1,0 +1,215 @@
+"""``/api/routines``: routines with versions; ``POST /api/routines/check`` for unsaved text.
+
+A save is refused unless the text compiles against the device envelope
+(``rehap_routines``); a run checks it again against the patient's limits,
+and the gateway once more. Every save adds a version and keeps the ones
+before; a run names the version it ran.
+"""
+
+from __future__ import annotations
+
+import time
+
+from fastapi import APIRouter, Depends, status
+from pydantic import BaseModel, ConfigDict, Field
+from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from rehap_routines import ENVELOPE, CompiledRoutine, Limits, RoutineError, check
+
+from ..auth import ANY_ROLE, Principal, Require, db_session
+from ..db.models import Routine, RoutineVersion, Run
+from ..errors import ApiError, routine_errors
+from .patients import get_patient, patient_limits
+
+router = APIRouter(prefix="/api/routines", tags=["routines"])
+
+MAX_TEXT = 1024 * 1024  # the language's own cap (LANGUAGE.md)
+
+
+class RoutineIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(min_length=1, max_length=200)
+    description: str = Field(default="", max_length=5000)
+    text: str = Field(max_length=MAX_TEXT)
+
+
+class RoutineUpdate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str | None = Field(default=None, min_length=1, max_length=200)
+    description: str | None = Field(default=None, max_length=5000)
+    text: str = Field(max_length=MAX_TEXT)
+
+
+class CheckIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    text: str = Field(max_length=MAX_TEXT)
+    patient_id: int | None = Field(default=None, description="check against this patient's limits (default: the envelope)")
+
+
+class RoutineError_(BaseModel):
+    line: int
+    col: int
+    message: str
+
+
+class CheckOut(BaseModel):
+    ok: bool
+    errors: list[RoutineError_]
+    segments: int
+    duration_s: float
+    limits: str  # what it was checked against
+
+
+class VersionOut(BaseModel):
+    version: int
+    text: str
+    created_s: float
+    created_by: str
+    segments: int
+    duration_s: float
+
+
+class RoutineOut(BaseModel):
+    id: int
+    name: str
+    description: str
+    created_s: float
+    latest_version: int
+    latest: VersionOut
+
+
+def compile_text(text: str, limits: Limits = ENVELOPE) -> CompiledRoutine:
+    """The compiled routine, or ApiError 422 with every error's line, col and message."""
+    try:
+        return check(text, "routine", limits)
+    except RoutineError as error:
+        errors = routine_errors(error)
+        first = errors[0] if errors else {"line": 0, "col": 0, "message": str(error)}
+        raise ApiError(422, f"the routine has {error.total} error(s); first at line {first['line']}, "
+                            f"col {first['col']}: {first['message']}", errors=errors) from None
+
+
+def _version_out(version: RoutineVersion) -> VersionOut:
+    try:  # saved text compiled against the envelope when it was saved
+        compiled = check(version.text, "routine", ENVELOPE)
+        segments, duration_s = len(compiled.segments), compiled.duration_s
+    except RoutineError:  # only if the envelope has narrowed since
+        segments, duration_s = 0, 0.0
+    return VersionOut(version=version.version, text=version.text, created_s=version.created_s,
+                      created_by=version.created_by, segments=segments, duration_s=duration_s)
+
+
+def _out(routine: Routine, db: Session) -> RoutineOut:
+    return RoutineOut(id=routine.id, name=routine.name, description=routine.description, created_s=routine.created_s,
+                      latest_version=routine.latest_version, latest=_version_out(get_version(db, routine.id, None)))
+
+
+def get_routine(db: Session, routine_id: int) -> Routine:
+    routine = db.get(Routine, routine_id)
+    if routine is None:
+        raise ApiError(404, f"no routine {routine_id}")
+    return routine
+
+
+def get_version(db: Session, routine_id: int, version: int | None) -> RoutineVersion:
+    routine = get_routine(db, routine_id)
+    number = routine.latest_version if version is None else version
+    found = db.scalar(select(RoutineVersion).where(RoutineVersion.routine_id == routine_id,
+                                                   RoutineVersion.version == number))
+    if found is None:
+        raise ApiError(404, f"routine {routine_id} has no version {number} (versions 1..{routine.latest_version})")
+    return found
+
+
+def _name_taken(db: Session, name: str, other_than: int | None = None) -> None:
+    existing = db.scalar(select(Routine).where(Routine.name == name))
+    if existing is not None and existing.id != other_than:
+        raise ApiError(409, f"a routine named {name!r} already exists (id {existing.id})")
+
+
+@router.post("/check", response_model=CheckOut)
+def check_text(body: CheckIn, _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = Depends(db_session)) -> CheckOut:
+    """Checks unsaved text; errors are in the answer (200), not an error status."""
+    limits, against = ENVELOPE, "the device envelope"
+    if body.patient_id is not None:
+        limits, against = patient_limits(get_patient(db, body.patient_id)), f"patient {body.patient_id}'s limits"
+    try:
+        compiled = check(body.text, "routine", limits)
+    except RoutineError as error:
+        return CheckOut(ok=False, errors=routine_errors(error), segments=0, duration_s=0.0, limits=against)
+    return CheckOut(ok=True, errors=[], segments=len(compiled.segments), duration_s=compiled.duration_s, limits=against)
+
+
+@router.get("", response_model=list[RoutineOut])
+def list_routines(_who: Principal = Depends(Require(*ANY_ROLE)), db: Session = Depends(db_session)) -> list[RoutineOut]:
+    return [_out(r, db) for r in db.scalars(select(Routine).order_by(Routine.id))]
+
+
+@router.post("", response_model=RoutineOut, status_code=status.HTTP_201_CREATED)
+def create_routine(body: RoutineIn, who: Principal = Depends(Require("therapist")),
+                   db: Session = Depends(db_session)) -> RoutineOut:
+    compile_text(body.text)
+    _name_taken(db, body.name)
+    now = time.time()
+    routine = Routine(name=body.name, description=body.description, created_s=now, latest_version=1)
+    routine.versions.append(RoutineVersion(version=1, text=body.text, created_s=now, created_by=who.name))
+    db.add(routine)
+    try:
+        db.commit()
+    except IntegrityError:  # a concurrent save took the name
+        db.rollback()
+        raise ApiError(409, f"a routine named {body.name!r} already exists") from None
+    return _out(routine, db)
+
+
+@router.get("/{routine_id}", response_model=RoutineOut)
+def read_routine(routine_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
+                 db: Session = Depends(db_session)) -> RoutineOut:
+    return _out(get_routine(db, routine_id), db)
+
+
+@router.put("/{routine_id}", response_model=RoutineOut)
+def save_routine(routine_id: int, body: RoutineUpdate, who: Principal = Depends(Require("therapist")),
+                 db: Session = Depends(db_session)) -> RoutineOut:
+    """Saves a new version (the previous ones are kept)."""
+    routine = get_routine(db, routine_id)
+    compile_text(body.text)
+    if body.name is not None:
+        _name_taken(db, body.name, other_than=routine_id)
+        routine.name = body.name
+    if body.description is not None:
+        routine.description = body.description
+    routine.latest_version += 1
+    routine.versions.append(RoutineVersion(version=routine.latest_version, text=body.text, created_s=time.time(),
+                                           created_by=who.name))
+    try:
+        db.commit()
+    except IntegrityError:
+        db.rollback()
+        raise ApiError(409, "another save of this routine happened at the same time; reload and save again") from None
+    return _out(routine, db)
+
+
+@router.get("/{routine_id}/versions", response_model=list[VersionOut])
+def list_versions(routine_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
+                  db: Session = Depends(db_session)) -> list[VersionOut]:
+    return [_version_out(v) for v in get_routine(db, routine_id).versions]
+
+
+@router.get("/{routine_id}/versions/{version}", response_model=VersionOut)
+def read_version(routine_id: int, version: int, _who: Principal = Depends(Require(*ANY_ROLE)),
+                 db: Session = Depends(db_session)) -> VersionOut:
+    return _version_out(get_version(db, routine_id, version))
+
+
+@router.delete("/{routine_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_routine(routine_id: int, _who: Principal = Depends(Require("therapist")),
+                   db: Session = Depends(db_session)) -> None:
+    routine = get_routine(db, routine_id)
+    runs = db.scalar(select(func.count()).select_from(Run).where(Run.routine_id == routine_id))
+    if runs:
+        raise ApiError(409, f"routine {routine_id} was run {runs} times; a routine with a history is kept")
+    db.delete(routine)
+    db.commit()
