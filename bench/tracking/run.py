@@ -52,6 +52,14 @@ FRICTION = [
 ]
 MOTOR = ["motor_torque_constant_nm_a", "motor_back_emf_v_s_rad"]
 GOAL_SS, GOAL_RMS, GOAL_RATIO = 0.2, 0.5, 5.0
+# "paper*": the paper's controller with our supervisor's motion monitors
+# widened, so that its tracking can be measured at all: it has no integral
+# action, lags up to several degrees and pushes hard without moving, which
+# our following-error and stall monitors stop within seconds (its rows
+# under the firmware's defaults show where). The ratio is taken against
+# paper*. The firmware has no such setting; only the batch simulator does.
+WIDENED = {"following_min_deg": 45.0, "following_deg_at_vmax": 45.0, "stall_time_ms": 60000,
+           "stall_rest_time_ms": 60000, "overspeed_factor": 3.0}
 
 
 def defaults() -> dict:
@@ -71,13 +79,15 @@ def sweep_cases() -> list[tuple[str, dict]]:
 
 
 def scenario(test: str, patient: tuple[float, float], controller: str, plant: dict | None = None) -> dict:
+    widened = controller.endswith("*")
     return {
         "name": test,
         **TESTS[test],
         "patient": {"height_m": patient[0], "weight_kg": patient[1]},
-        "controller": controller,
+        "controller": controller.rstrip("*"),
         "plant": plant or {},
         "seed": 1,
+        **({"safety": WIDENED} if widened else {}),
     }
 
 
@@ -103,7 +113,7 @@ def main() -> int:
     sim = run_batch.find_sim(args.sim)
 
     jobs = []
-    for test, patient, controller in itertools.product(TESTS, PATIENTS, ["paper", "rehap"]):
+    for test, patient, controller in itertools.product(TESTS, PATIENTS, ["paper", "paper*", "rehap"]):
         jobs.append(("nominal", test, patient, controller, None))
     if not args.quick:
         for (label, plant), test, patient in itertools.product(sweep_cases(), TESTS, PATIENTS):
@@ -129,9 +139,9 @@ def main() -> int:
         print(f"{test:17} {patient[0]:.2f}m/{patient[1]:.0f}kg   {controller:6} | {fmt(a[0])} {fmt(a[1])} {fmt(a[2])} | {fmt(b[0])} {fmt(b[1])} {fmt(b[2])} | {faults}")
 
     print()
-    print("Steady-state error ratio paper / rehap (goal >= 5x), per link where the link moves:")
+    print("Steady-state error ratio paper* / rehap (goal >= 5x), per link where the link moves:")
     for test, patient in itertools.product(TESTS, PATIENTS):
-        pa, pb, pr = nominal[(test, patient, "paper")]
+        pa, pb, pr = nominal[(test, patient, "paper*")]
         ra, rb, rr = nominal[(test, patient, "rehap")]
         parts = []
         for name, p, q in (("a", pa, ra), ("b", pb, rb)):

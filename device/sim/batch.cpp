@@ -70,7 +70,7 @@ Scenario parse_scenario(const json& j) {
   static const std::vector<std::string> known = {
       "name", "routine", "segments", "start", "patient", "controller", "plant", "plant_file", "limits",
       "resistance_sensitivity", "faults", "seed", "boot_id", "settle_s", "tail_s", "max_sim_s", "sample_s",
-      "send_segments", "routine_limits"};
+      "send_segments", "routine_limits", "safety"};
   for (auto it = j.begin(); it != j.end(); ++it) {
     if (!it.key().empty() && it.key()[0] == '_') continue;
     if (std::find(known.begin(), known.end(), it.key()) == known.end()) bad("unknown field \"" + it.key() + "\"");
@@ -113,6 +113,14 @@ Scenario parse_scenario(const json& j) {
     }
   }
   s.plant_file = j.value("plant_file", std::string());
+  if (j.contains("safety")) {
+    const json& safety = j.at("safety");
+    if (!safety.is_object()) bad("\"safety\" must be an object of SafetyConfig names and numbers");
+    for (auto it = safety.begin(); it != safety.end(); ++it) {
+      if (!it.value().is_number()) bad("safety \"" + it.key() + "\" must be a number");
+      s.safety_overrides[it.key()] = it.value().get<double>();
+    }
+  }
   if (j.contains("limits")) {
     const json& l = j.at("limits");
     if (l.contains("femur")) s.femur_limits = parse_limits(l.at("femur"), s.femur_limits);
@@ -419,6 +427,26 @@ void apply_fault(SimRig& rig, const FaultInjection& f, bool on, bool& host_silen
   }
 }
 
+// The scenario's "safety" entries onto the firmware's defaults; the result
+// must still be a valid configuration (SafetyConfig::valid()).
+void apply_safety_overrides(safety::SafetyConfig& c, const std::map<std::string, double>& overrides) {
+  for (const auto& [name, value] : overrides) {
+    const auto f = static_cast<float>(value);
+    const auto ms = static_cast<uint32_t>(value);
+    if (name == "following_min_deg") c.following_min_deg = f;
+    else if (name == "following_deg_at_vmax") c.following_deg_at_vmax = f;
+    else if (name == "following_time_ms") c.following_time_ms = ms;
+    else if (name == "overspeed_factor") c.overspeed_factor = f;
+    else if (name == "overspeed_time_ms") c.overspeed_time_ms = ms;
+    else if (name == "stall_duty") c.stall_duty = f;
+    else if (name == "stall_time_ms") c.stall_time_ms = ms;
+    else if (name == "stall_rest_time_ms") c.stall_rest_time_ms = ms;
+    else if (name == "runaway_time_ms") c.runaway_time_ms = ms;
+    else bad("unknown safety setting \"" + name + "\" (README.md lists them)");
+  }
+  if (!c.valid()) bad("the \"safety\" settings make an invalid SafetyConfig");
+}
+
 }  // namespace
 
 json run_batch(const Scenario& scenario_in, const BatchOptions& options) {
@@ -427,7 +455,9 @@ json run_batch(const Scenario& scenario_in, const BatchOptions& options) {
   if (options.have_seed) scenario.seed = options.seed;
   const PlantParams params = scenario_plant(scenario, options);
   SimRig rig(params, scenario.boot_id, scenario.seed);
-  rig.start();
+  device::DeviceOptions device_options = rig.options();
+  apply_safety_overrides(device_options.safety, scenario.safety_overrides);
+  rig.start(device_options);
 
   BatchHost host(rig.host_link(), static_cast<uint8_t>(scenario.seed * 2654435761u >> 7));
 

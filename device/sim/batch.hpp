@@ -64,6 +64,10 @@ struct Scenario {
   double max_sim_s = 0.0; // 0: the segments' duration + 60 s
   double sample_s = 0.001;
   bool send_segments = true;
+  // Supervisor thresholds by SafetyConfig name (README.md, "safety"): for
+  // benchmarks that must watch a controller past what the firmware would
+  // allow (the paper's controller lags beyond our following-error window).
+  std::map<std::string, double> safety_overrides;
 };
 
 // Parses a scenario. Throws std::runtime_error naming the problem. A

@@ -125,6 +125,21 @@ def test_batch_is_deterministic_for_a_seed(tmp_path):
     assert (tmp_path / "a.csv").read_text().startswith("t_s,state,a_ref_deg")
 
 
+def test_batch_safety_overrides_are_named_and_checked():
+    # The paper's controller pushes 35 % against a 49 % knee load without
+    # moving: the firmware's stall monitor stops it; widened, it runs on.
+    base = {"routine": "b0\nd1\n", "start": {"femur_deg": 90, "tibia_deg": 90}, "controller": "paper",
+            "patient": {"height_m": 1.5, "weight_kg": 45}}
+    stopped = run_batch.run(base, sim=sim_binary())
+    assert [f["name"] for f in stopped["faults"]] == ["stall"]
+    widened = run_batch.run(base | {"safety": {"stall_time_ms": 60000, "stall_rest_time_ms": 60000}}, sim=sim_binary())
+    assert "stall" not in [f["name"] for f in widened["faults"]]
+    with pytest.raises(RuntimeError, match='unknown safety setting "stall_seconds"'):
+        run_batch.run(base | {"safety": {"stall_seconds": 1}}, sim=sim_binary())
+    with pytest.raises(RuntimeError, match="invalid SafetyConfig"):
+        run_batch.run(base | {"safety": {"stall_time_ms": 2000, "stall_rest_time_ms": 1000}}, sim=sim_binary())
+
+
 def test_pty_speaks_the_protocol(sim):
     serial = pytest.importorskip("serial")
     proc, line = sim("--pty", "--boot-id", "0xB007")
