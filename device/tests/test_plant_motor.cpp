@@ -114,6 +114,31 @@ TEST(PlantMotor, CuttingTheDriveWhileLoweringStopsTheLinkAndItStays) {
   EXPECT_EQ(plant.angle_deg(Link::kTibia), tibia);
 }
 
+// An overhauled worm (the load helps the motion) needs the same drive to
+// keep moving as to break loose (one friction angle), so a link eased past
+// its breakaway duty creeps off slowly; the solver once took a spurious
+// "driving" solution there and the knee jumped from rest to 25 deg/s.
+TEST(PlantMotor, AnOverhauledLinkEasedPastBreakawayCreepsOffWithoutAJump) {
+  Plant plant(at_pose(0.0, 0.0, 1.65, 60.0));
+  const double lowering = plant.gravity_torque_nm()[1] < 0.0 ? 1.0 : -1.0;
+  double breakaway = -1.0;
+  for (int ms = 0; ms < 6000 && breakaway < 0.0; ++ms) {
+    const double duty = 0.1 * ms * 0.001;  // 0.1 duty per second
+    plant.set_duty(Link::kTibia, lowering * duty);
+    plant.step(0.001);
+    if (plant.speed_deg_s(Link::kTibia) != 0.0) breakaway = duty;
+  }
+  ASSERT_GT(breakaway, 0.1);
+  plant.set_duty(Link::kTibia, lowering * breakaway);
+  run(plant, 0.02);
+  EXPECT_LT(std::fabs(plant.speed_deg_s(Link::kTibia)), 1.0);
+  // Kept moving, the speed grows with the duty above breakaway (back-EMF):
+  // about 3 deg/s per 0.01 of duty at the knee.
+  plant.set_duty(Link::kTibia, lowering * (breakaway + 0.03));
+  run(plant, 0.8);
+  EXPECT_NEAR(std::fabs(plant.speed_deg_s(Link::kTibia)), 9.3, 3.0);
+}
+
 TEST(PlantMotor, PositiveDutyRaisesAndNegativeLowersBothLinks) {
   Plant plant(at_pose(20.0, 30.0));
   plant.set_duty(Link::kFemur, 0.6);
