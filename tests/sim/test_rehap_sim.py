@@ -185,3 +185,19 @@ def test_tcp_reconnect_finds_the_same_running_device(sim):
 def test_tcp_binds_loopback_by_default(sim):
     proc, line = sim("--tcp", "0")
     assert line.startswith("tcp 127.0.0.1:")
+
+
+def test_rehap_sim_subcommand_passes_its_arguments_through(tmp_path):
+    # `rehap sim …` is rehap-sim itself: options it does not know are
+    # rehap-sim's, and so are its output and exit status.
+    rehap = Path(sys.executable).parent / "rehap"
+    env = os.environ | {"REHAP_SIM": sim_binary()}
+    shown = subprocess.run([str(rehap), "sim", "--help"], capture_output=True, text=True, env=env, timeout=30)
+    assert "--batch SCENARIO.json" in shown.stdout + shown.stderr
+    scenario = tmp_path / "s.json"
+    scenario.write_text(json.dumps(run_batch.prepare({"routine": "a5\nd1\n"})))
+    done = subprocess.run([str(rehap), "sim", "--batch", str(scenario)], capture_output=True, text=True, env=env, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["a"]["moves"] == 1
+    bad = subprocess.run([str(rehap), "sim", "--no-such-flag"], capture_output=True, text=True, env=env, timeout=30)
+    assert bad.returncode != 0 and "--no-such-flag" in bad.stderr
