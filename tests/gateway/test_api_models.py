@@ -141,3 +141,25 @@ def test_keys_are_defined_once_under_rehap_device_id() -> None:
 def test_a_device_id_that_is_not_one_key_chunk_is_refused(bad) -> None:
     with pytest.raises(ValueError, match="device id"):
         DeviceKeys(bad)
+
+
+def test_state_from_report_is_exactly_what_validation_would_build() -> None:
+    """from_report (built for speed: it runs at 100 Hz) must build what
+    the field-by-field constructor would, for every device state and a fault."""
+    for state in DeviceState:
+        for fault_code, valid in ((0, 1), (7, 0)):
+            report = StateReport(
+                device_time_us=123, state=state, queue_credits=6, fault_code=fault_code, config_crc=0xABCDEF01,
+                segment_id=4, segment_elapsed_ms=250, femur_reference_deg=12.5, femur_position_deg=12.25,
+                femur_velocity_deg_s=-1.5, femur_output_duty=0.25, tibia_reference_deg=40.0, tibia_position_deg=39.5,
+                tibia_velocity_deg_s=2.0, tibia_output_duty=-0.125, frames_accepted=1, bad_frames=0, naks_sent=0,
+                overruns=0, tx_dropped=0, faults_raised=0, events_emitted=0, commands_rejected=0,
+                last_completed_segment_id=3, position_valid=valid,
+            )
+            built = m.State.from_report(report, device_id="rig-1", job_id="job-1", received_unix_ns=5)
+            validated = m.State.model_validate_json(built.model_dump_json())
+            assert validated == m.State.model_validate(built.model_dump())
+            assert validated.model_dump() == built.model_dump()
+            assert list(validated.model_dump()) == list(built.model_dump()), "same fields, same order"
+            assert built.state == state.name.lower() and built.position_valid is bool(valid)
+            assert (built.fault is None) == (fault_code == 0) and built.femur.position_deg == 12.25

@@ -67,6 +67,7 @@ HOST_STALL_MS = 250  # a loop gap this long means our heartbeats may have stoppe
 IDENTIFY_TIMEOUT_S = 3.0
 IDENTIFY_RETRY_S = 0.25  # a new session if no answer by then (a 1 %-noisy line loses ~half of them)
 REPORT_RATE_HZ = 100
+SUPERVISE_MAX_S = 0.1  # the supervisor's longest sleep: well under HOST_STALL_MS, so a longer gap is a stall
 
 
 class ConnectionState(StrEnum):
@@ -292,7 +293,12 @@ class ConnectionManager:
         assert lost is not None
         self._last_tick_ms = self._clock()
         while not lost.is_set():
-            await asyncio.sleep(0.02)
+            # Wake when the device would have been silent too long (not on a
+            # fixed 20 ms tick: reports come every 10 ms and keep it alive),
+            # and at least every SUPERVISE_MAX_S for the stall check.
+            heard = link.last_rx_ms if link.last_rx_ms is not None else link.opened_ms
+            due_s = (heard + self.device_silence_ms + 1 - self._clock()) / 1000
+            await asyncio.sleep(min(SUPERVISE_MAX_S, max(0.005, due_s)))
             now = self._clock()
             if self._check_stall(now):
                 # Our own loop stood still: what the device sent meanwhile is

@@ -2,9 +2,12 @@
 host's reliable sender, glued to an asyncio loop.
 
 :class:`SerialTransport` opens any pyserial URL (``/dev/serial/by-id/…``,
-``/dev/ttyACM0``, a pty path, ``socket://127.0.0.1:PORT``) and runs one
-reader thread that hands every chunk it reads to the event loop; writes are
-made from the loop (they are a few dozen bytes at a time). It refuses to
+``/dev/ttyACM0``, a pty path, ``socket://127.0.0.1:PORT``). A port with a
+file descriptor (tty, pty, socket) is read by the event loop itself
+(``add_reader``: one wake-up per chunk, no thread hand-off, which is most
+of what a 100 Hz report stream costs); one without (``loop://``, ``spy://``)
+by a reader thread that hands each chunk to the loop. Writes are made from
+the loop (they are a few dozen bytes at a time). It refuses to
 open a port at **1200 baud**: on an Arduino Due, opening the native port at
 1200 baud and closing it erases the flash (the bootloader's "1200 bps
 touch"), and nothing in this gateway has a reason to do it.
@@ -23,7 +26,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import select
 import threading
 import time
 from dataclasses import dataclass
@@ -54,9 +56,10 @@ log = logging.getLogger(__name__)
 DEFAULT_BAUDRATE = 115200
 FORBIDDEN_BAUDRATE = 1200
 _READ_CHUNK = 4096
-_READ_TIMEOUT_S = 0.02  # the reader thread's wake-up, so close() is prompt (reads themselves never wait)
+_READ_TIMEOUT_S = 0.02  # the reader thread's poll period (ports without a file descriptor only)
 _WRITE_TIMEOUT_S = 0.25
-_POLL_S = 0.025
+_IDLE_POLL_S = 0.025  # the poll loop's period while the sender has no session
+_MAX_POLL_S = 0.1  # and its longest sleep otherwise (it wakes at the sender's deadlines and for keep-alives)
 NOISY_HOLD_MS = 3000  # a line that corrupted a frame counts as noisy this long
 KEEPALIVE_MS = 80  # nothing written this long: a duplicate heartbeat (see DeviceLink._keep_alive)
 
@@ -89,8 +92,16 @@ class SerialTransport:
         self.url = port.portstr
         self.bytes_read = 0
         self.bytes_written = 0
-        self._thread = threading.Thread(target=self._read_loop, name=f"rehap-link-reader {self.url}", daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        try:
+            self._fd: int | None = port.fileno()  # pty, tty and socket:// have one
+        except Exception:  # noqa: BLE001 - loop://, spy:// and the like
+            self._fd = None
+        if self._fd is not None:
+            loop.add_reader(self._fd, self._on_readable)
+        else:
+            self._thread = threading.Thread(target=self._read_loop, name=f"rehap-link-reader {self.url}", daemon=True)
+            self._thread.start()
 
     @classmethod
     async def open(cls, url: str, on_data: Callable[[bytes], None], on_closed: Callable[[str], None], *,
@@ -120,8 +131,47 @@ class SerialTransport:
         if self._closing.is_set():
             return
         self._closing.set()
+        self._stop_reading()
         self._report_closed("closed by the gateway")
         threading.Thread(target=_close_quietly, args=(self._port,), name="rehap-link-close", daemon=True).start()
+
+    def _stop_reading(self) -> None:
+        if self._fd is None:
+            return
+        fd, self._fd = self._fd, None
+        try:
+            if self._loop.is_closed():
+                return
+            try:
+                running = asyncio.get_running_loop() is self._loop
+            except RuntimeError:
+                running = False
+            if running:
+                self._loop.remove_reader(fd)
+            else:
+                self._loop.call_soon_threadsafe(self._loop.remove_reader, fd)
+        except (RuntimeError, ValueError, OSError):  # the loop is gone or the fd already closed
+            pass
+
+    def _on_readable(self) -> None:
+        """The loop's reader callback: everything there is, at once (timeout 0)."""
+        if self._closing.is_set():
+            return
+        port = self._port
+        try:
+            data = port.read(_READ_CHUNK)
+            if not data and isinstance(port, _SOCKET_SERIAL):
+                raise serial.SerialException("socket disconnected")
+        except (serial.SerialException, OSError, TypeError, AttributeError, ValueError) as exc:
+            if not self._closing.is_set():
+                self._closing.set()
+                self._stop_reading()
+                self._report_closed(str(exc) if str(exc).startswith("read failed") else f"read failed: {exc}")
+                threading.Thread(target=_close_quietly, args=(port,), name="rehap-link-close", daemon=True).start()
+            return
+        if data:
+            self.bytes_read += len(data)
+            self._on_data(bytes(data))
 
     def _report_closed(self, reason: str) -> None:
         def report() -> None:
@@ -130,7 +180,7 @@ class SerialTransport:
                 self._on_closed(reason)
 
         try:
-            if threading.current_thread() is self._thread:
+            if self._thread is not None and threading.current_thread() is self._thread:
                 self._loop.call_soon_threadsafe(report)
             else:
                 report()
@@ -138,24 +188,13 @@ class SerialTransport:
             pass
 
     def _read_loop(self) -> None:
+        """The reader thread, for a port without a file descriptor: polls."""
         port = self._port
-        try:
-            fd = port.fileno()  # pty, tty and socket:// have one: wait on it, then read all there is
-        except Exception:  # noqa: BLE001 - loop://, spy:// and the like: poll instead
-            fd = None
         while not self._closing.is_set():
             try:
-                if fd is not None:
-                    ready, _, _ = select.select([fd], [], [], _READ_TIMEOUT_S)
-                    if not ready:
-                        continue
-                    data = port.read(_READ_CHUNK)  # timeout 0: what is there, at once
-                    if not data and isinstance(port, _SOCKET_SERIAL):
-                        raise serial.SerialException("socket disconnected")
-                else:
-                    data = port.read(max(1, min(_READ_CHUNK, port.in_waiting)))
-                    if not data:
-                        time.sleep(_READ_TIMEOUT_S / 4)
+                data = port.read(max(1, min(_READ_CHUNK, port.in_waiting)))
+                if not data:
+                    time.sleep(_READ_TIMEOUT_S / 4)
             except (serial.SerialException, OSError, TypeError, AttributeError, ValueError) as exc:
                 # TypeError/AttributeError/ValueError: pyserial's handles vanish
                 # under a concurrent close(); the port is gone either way.
@@ -234,6 +273,7 @@ class DeviceLink:
         self._device_bad_frames: int | None = None
         self._host_errors = 0
         self._closed = False
+        self._poll_at_ms: int | None = None  # when the poll loop wakes next by itself (None: it is not asleep)
 
     async def open(self, url: str, *, baudrate: int = DEFAULT_BAUDRATE) -> None:
         self.transport = await SerialTransport.open(url, self._on_data, self._transport_closed, baudrate=baudrate)
@@ -271,12 +311,21 @@ class DeviceLink:
 
     # ------------------------------------------------------------ inside
 
-    def _flush(self) -> None:
+    def _flush(self, *, wake: bool = True) -> None:
+        """Writes what the sender has; wakes the poll loop (``wake``), or,
+        for a received frame, only if the sender's next deadline is now
+        earlier than the loop's own wake-up: acknowledgements only ever
+        postpone work, and a wake-up per report costs a loop turn each."""
         data = self.sender.data_to_send()
         if data and self.transport is not None:
             self._last_tx_ms = self._clock()
             self.transport.write(data)
-        self._wake.set()
+        if not wake:
+            at = self._poll_at_ms
+            deadline = self.sender.next_deadline_ms()
+            wake = at is None or (deadline is not None and deadline < at)
+        if wake:
+            self._wake.set()
 
     def _on_data(self, data: bytes) -> None:
         if self._closed:
@@ -306,7 +355,7 @@ class DeviceLink:
                 self._on_message(message, now)
             except Exception:  # noqa: BLE001 - a listener's bug must not kill the link
                 log.exception("device message listener failed on %s", message.NAME)
-        self._flush()
+        self._flush(wake=False)
 
     def _transport_closed(self, reason: str) -> None:
         if self._closed:
@@ -320,13 +369,17 @@ class DeviceLink:
         while not self._closed:
             deadline = self.sender.next_deadline_ms()
             now = self._clock()
-            delay_s = _POLL_S if deadline is None else max(0.0, min(_POLL_S, (deadline - now) / 1000))
+            if deadline is not None and self.sender.is_open:
+                deadline = min(deadline, self._last_tx_ms + KEEPALIVE_MS)  # see _keep_alive
+            delay_s = _IDLE_POLL_S if deadline is None else max(0.0, min(_MAX_POLL_S, (deadline - now) / 1000))
             self._wake.clear()
+            self._poll_at_ms = now + int(delay_s * 1000)
             try:
                 async with asyncio.timeout(delay_s):
                     await self._wake.wait()
             except TimeoutError:
                 pass
+            self._poll_at_ms = None
             if self._closed:
                 return
             now = self._clock()

@@ -163,7 +163,8 @@ class Recorder:
             stamped = message
             stamped.seq = seq
             stamped.device_id = self.device_id
-            payload = stamped.model_dump_json()
+            data = stamped.__pydantic_serializer__.to_json(stamped)  # = model_dump_json(), as bytes: encoded once
+            payload = data.decode()
             self._last_seq = seq
             self._pending.append(
                 (seq, stamped.topic, getattr(stamped, "kind", None), stamped.job_id, stamped.gateway_time_s, payload)
@@ -173,7 +174,7 @@ class Recorder:
             backlog = len(self._pending)
         if backlog >= self.flush_records:
             self._wake.set()
-        return stamped, payload.encode()
+        return stamped, data
 
     def _note_run(self, message: Any, seq: int) -> None:
         run = self._runs.setdefault(message.job_id, [seq, seq, message.gateway_time_s, None, None])
