@@ -121,6 +121,26 @@ TEST(ProtocolFrame, TruncatedFrameDoesNotHideTheFramesBehindIt) {
   EXPECT_EQ(later.errors, std::vector<FrameError>{FrameError::kBadCrc});
 }
 
+TEST(ProtocolFrame, ExpireDropsAPartialFrameSoTheNextOneIsSeenAtOnce) {
+  // A corrupted length byte (claims 110) followed by silence: without
+  // expire() the decoder would swallow the next frames as its body.
+  FrameDecoder decoder;
+  const auto good = frame_of(5, {1, 2, 3});
+  std::vector<uint8_t> corrupted = good;
+  corrupted[0] = 110;
+  EXPECT_TRUE(feed(decoder, corrupted).seqs.empty());
+  EXPECT_EQ(decoder.buffered(), good.size());
+  EXPECT_EQ(decoder.expire(), FrameDecoder::Result::kError);
+  EXPECT_EQ(decoder.error(), FrameError::kTruncated);
+  EXPECT_EQ(decoder.buffered(), 0u);
+  EXPECT_EQ(decoder.counters().truncated, 1u);
+  EXPECT_EQ(decoder.counters().discarded_bytes, good.size());
+  EXPECT_EQ(feed(decoder, frame_of(6, {4})).seqs, std::vector<uint8_t>{6});
+  // Nothing buffered (and after a good frame): nothing to expire.
+  EXPECT_EQ(decoder.expire(), FrameDecoder::Result::kNeedMore);
+  EXPECT_EQ(decoder.counters().truncated, 1u);
+}
+
 TEST(ProtocolFrame, BadLengthBytesAreSkippedUpToTheNextSync) {
   FrameDecoder decoder;
   const Decoded d = feed(decoder, std::vector<uint8_t>{0x00, 0x01, 0xFF, kMaxFrameBytes + 1, kSync} + frame_of(4, {}));

@@ -207,6 +207,27 @@ TEST(ProtocolDeviceLink, NaksACorruptFrameWithBadFrameReason) {
   EXPECT_EQ(c.naks_sent, 1u);
 }
 
+TEST(ProtocolDeviceLink, APartialFrameIsNakedAfterTwentyMsOfSilence) {
+  FakeByteLink link;
+  DeviceLink device(link);
+  RecordingSink sink;
+  link.host_sends(0, kHeartbeat, sizeof kHeartbeat);
+  link.rx[0] = 100;  // the length byte corrupted: the decoder waits for 100 bytes
+  device.poll(sink);
+  device.expire_partial_frame(1000);
+  device.poll(sink);  // nothing new arrives
+  device.expire_partial_frame(1000 + DeviceLink::kFrameSilenceUs - 1);
+  EXPECT_TRUE(link.device_frames().empty());
+  device.poll(sink);
+  device.expire_partial_frame(1000 + DeviceLink::kFrameSilenceUs);
+  const auto frames = link.device_frames();
+  ASSERT_EQ(frames.size(), 1u);
+  EXPECT_EQ(frames[0].second, (std::vector<uint8_t>{0x81, static_cast<uint8_t>(NakReason::kBadFrame)}));
+  // The host's resend is taken as soon as it arrives.
+  link.host_sends(0, kHeartbeat, sizeof kHeartbeat);
+  EXPECT_EQ(device.poll(sink), 1u);
+}
+
 TEST(ProtocolDeviceLink, OutOfOrderEstopReachesTheSinkMarkedEarly) {
   FakeByteLink link;
   DeviceLink device(link);

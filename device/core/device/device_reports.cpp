@@ -13,10 +13,11 @@ void Device::run_comm() {
   latch_counts();
   update_angles();
   link_.poll(*this);
+  const uint32_t now = clock_.now_us();
+  link_.expire_partial_frame(now);
   // Only host -> device frames delivered in order or as duplicates prove the
   // host alive: not our own frames echoed back, not frames we dropped.
   const uint32_t valid = link_.receiver_counters().host_frames;
-  const uint32_t now = clock_.now_us();
   if (valid != last_valid_frames_) {
     last_valid_frames_ = valid;
     supervisor_.host_contact(now);

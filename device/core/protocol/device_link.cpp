@@ -4,11 +4,13 @@ namespace rehap::protocol {
 
 size_t DeviceLink::poll(CommandSink& sink, size_t max_bytes) {
   size_t delivered = 0;
+  received_ = false;
   uint8_t chunk[32];
   while (max_bytes > 0) {
     const size_t want = max_bytes < sizeof chunk ? max_bytes : sizeof chunk;
     const size_t got = link_.read(chunk, want);
     if (got == 0) break;
+    received_ = true;
     max_bytes -= got;
     for (size_t i = 0; i < got; ++i) {
       for (FrameDecoder::Result result = decoder_.push(chunk[i]); result != FrameDecoder::Result::kNeedMore;
@@ -33,6 +35,15 @@ size_t DeviceLink::poll(CommandSink& sink, size_t max_bytes) {
     if (got < want) break;
   }
   return delivered;
+}
+
+void DeviceLink::expire_partial_frame(uint32_t now_us) {
+  if (received_) {
+    last_byte_us_ = now_us;
+    return;
+  }
+  if (now_us - last_byte_us_ < kFrameSilenceUs) return;
+  if (decoder_.expire() == FrameDecoder::Result::kError) reply(receiver_.on_bad_frame());
 }
 
 void DeviceLink::reply(const ReceiveDecision& decision) {

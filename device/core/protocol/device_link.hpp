@@ -39,6 +39,12 @@ class DeviceLink {
   // them. Returns the number of payloads passed to the sink.
   size_t poll(CommandSink& sink, size_t max_bytes = 256);
 
+  // After poll(): when no byte has arrived for kFrameSilenceUs, a partial
+  // frame left in the decoder is dropped and NAKed (the host resends at
+  // once instead of after its retransmission timeout).
+  static constexpr uint32_t kFrameSilenceUs = 20000;
+  void expire_partial_frame(uint32_t now_us);
+
   // Frames and writes one device -> host message. False if the link did
   // not take the whole frame (counted in tx_dropped: a partial frame is
   // garbage the host will resync past).
@@ -67,6 +73,8 @@ class DeviceLink {
   FrameDecoder decoder_;
   ReliableReceiver receiver_;
   uint32_t tx_dropped_ = 0;
+  bool received_ = false;  // the last poll() read at least one byte
+  uint32_t last_byte_us_ = 0;
 };
 
 }  // namespace rehap::protocol

@@ -84,6 +84,7 @@ FrameDecoder::Result FrameDecoder::fail(FrameError error) {
     case FrameError::kBadLength: ++counters_.bad_length; break;
     case FrameError::kMissingSync: ++counters_.missing_sync; break;
     case FrameError::kBadCrc: ++counters_.bad_crc; break;
+    case FrameError::kTruncated: ++counters_.truncated; break;
     case FrameError::kNone: break;
   }
   last_error_ = error;
@@ -107,6 +108,18 @@ void FrameDecoder::pop(size_t count) {
 FrameView FrameDecoder::frame() const {
   const size_t length = buffer_[0];
   return FrameView{buffer_[1], buffer_ + kFrameHeaderBytes, length - kFrameOverheadBytes};
+}
+
+FrameDecoder::Result FrameDecoder::expire() {
+  pop(pending_pop_);
+  pending_pop_ = 0;
+  hunting_ = false;  // silence is a frame boundary: the next byte is a length
+  if (filled_ == 0) return Result::kNeedMore;
+  counters_.discarded_bytes += static_cast<uint32_t>(filled_);
+  ++counters_.truncated;
+  filled_ = 0;
+  last_error_ = FrameError::kTruncated;
+  return Result::kError;
 }
 
 void FrameDecoder::reset() {

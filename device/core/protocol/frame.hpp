@@ -60,6 +60,7 @@ enum class FrameError : uint8_t {
   kBadLength = 1,    // length byte outside 5..120 (and not a sync byte)
   kMissingSync = 2,  // the byte at position len-1 was not 0x7E
   kBadCrc = 3,       // sync where expected, CRC wrong
+  kTruncated = 4,    // the line fell silent inside a frame (expire())
 };
 
 struct FrameDecoderCounters {
@@ -67,9 +68,10 @@ struct FrameDecoderCounters {
   uint32_t bad_length = 0;
   uint32_t missing_sync = 0;
   uint32_t bad_crc = 0;
+  uint32_t truncated = 0;         // partial frames dropped after silence
   uint32_t filler_bytes = 0;      // sync bytes where a length byte was due
   uint32_t discarded_bytes = 0;   // bytes of rejected candidates and garbage
-  uint32_t errors() const { return bad_length + missing_sync + bad_crc; }
+  uint32_t errors() const { return bad_length + missing_sync + bad_crc + truncated; }
 };
 
 class FrameDecoder {
@@ -96,6 +98,14 @@ class FrameDecoder {
 
   // Forgets any buffered bytes; expects a length byte next, as at boot.
   void reset();
+
+  // The line has been silent for a while (the caller's timeout): a
+  // partial frame still buffered will never complete — a corrupted length
+  // byte would otherwise make the decoder wait for up to 120 bytes of the
+  // sender's next frames. Drops it (kError, kTruncated; its bytes count as
+  // discarded) and expects a length byte next. kNeedMore if nothing was
+  // buffered.
+  Result expire();
 
   const FrameDecoderCounters& counters() const { return counters_; }
   // Bytes pushed but not yet accounted for. Every byte pushed ends up in
