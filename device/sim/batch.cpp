@@ -15,6 +15,7 @@
 #include "protocol/frame.hpp"
 #include "protocol/host_sender.hpp"
 #include "protocol/messages.hpp"
+#include "device_inbox.hpp"
 #include "safety/faults.hpp"
 #include "sim_rig.hpp"
 
@@ -181,22 +182,13 @@ template <class T>
 void set_session_nonce(T&, uint32_t, long) {}
 
 // The gateway's side of the line, in miniature: HostSender's reliable
-// channel, a frame decoder, credit flow control, heartbeats.
-class BatchHost final : public protocol::FrameSink {
+// channel, a frame decoder, credit flow control, heartbeats; what arrives
+// is filed in its DeviceInbox.
+class BatchHost final : public protocol::FrameSink, public host::DeviceInbox {
  public:
   BatchHost(hal::ByteLink& link, uint8_t first_seq) : link_(link), first_seq_(first_seq) {}
 
   void write_frame(const uint8_t* frame, size_t length) override {
-    if (flush_before_next_) {
-      // A retransmission timeout: the device's decoder may be waiting out a
-      // corrupted length byte (up to 120 bytes, PROTOCOL.md §2.3), which
-      // on a quiet line takes longer than the 300 ms host-silence hold.
-      // Sync filler pushes it through at once; the resent frames follow.
-      flush_before_next_ = false;
-      static const std::vector<uint8_t> filler(protocol::kMaxFrameBytes, protocol::kSync);
-      link_.write(filler.data(), filler.size());
-      ++flushes;
-    }
     link_.write(frame, length);
     last_sent_ms_ = now_ms_;
   }
@@ -236,10 +228,8 @@ class BatchHost final : public protocol::FrameSink {
       }
     }
     if (silent) return;  // a host that has gone quiet sends nothing at all
-    flush_before_next_ = true;  // only resends are written from inside poll()
     sender_.poll(now_ms, *this);
-    flush_before_next_ = false;
-    if (identified && now_ms - last_sent_ms_ >= protocol::kHeartbeatPeriodMs && can_send()) {
+    if (have_identify && now_ms - last_sent_ms_ >= protocol::kHeartbeatPeriodMs && can_send()) {
       protocol::HostHeartbeat hb;
       hb.host_time_ms = now_ms;
       send(hb);
@@ -249,7 +239,7 @@ class BatchHost final : public protocol::FrameSink {
   // Segments in flight (sent, not yet known to the device's credits).
   void sent_segment() { segment_seqs_.push_back(static_cast<uint8_t>(sender_.next_seq() - 1)); }
   int credits_free() const {
-    return have_report ? static_cast<int>(report.queue_credits) - static_cast<int>(segment_seqs_.size()) : 0;
+    return have_report ? static_cast<int>(last_report.queue_credits) - static_cast<int>(segment_seqs_.size()) : 0;
   }
 
   const protocol::HostSenderCounters& counters() const { return sender_.counters(); }
@@ -257,47 +247,23 @@ class BatchHost final : public protocol::FrameSink {
   uint8_t next_seq() const { return sender_.next_seq(); }
   const protocol::HostSender& sender() const { return sender_; }
 
-  bool identified = false;
-  protocol::IdentifyResponse identify;
-  bool have_report = false;
-  protocol::StateReport report;
-  uint32_t report_seq_byte = 0;
-  std::vector<protocol::FaultRaised> faults;
-  std::vector<protocol::ResistanceDetected> resistances;
-  std::vector<protocol::SegmentCompleted> completed;
-  std::vector<protocol::CommandRejected> rejected;
-
  private:
   void handle(const protocol::FrameView& f) {
     const uint8_t type = protocol::payload_type(f.payload, f.payload_length);
     sender_.on_device_frame(f.seq, type, now_ms_, *this);
-    const bool opening = sender_.opening();
-    protocol::dispatch(f.payload, f.payload_length, [&](const auto& m) {
-      using M = std::decay_t<decltype(m)>;
-      if constexpr (std::is_same_v<M, protocol::IdentifyResponse>) {
-        if (!opening) {
-          identified = true;
-          identify = m;
-        }
-      } else if constexpr (std::is_same_v<M, protocol::StateReport>) {
-        if (opening) return;
-        have_report = true;
-        report = m;
-        // Segments the device had taken when it wrote this report are in
-        // its credits: those before the frame's seq byte.
-        while (!segment_seqs_.empty() && static_cast<uint8_t>(f.seq - segment_seqs_.front() - 1u) < 128u) {
-          segment_seqs_.pop_front();
-        }
-      } else if constexpr (std::is_same_v<M, protocol::FaultRaised>) {
-        faults.push_back(m);
-      } else if constexpr (std::is_same_v<M, protocol::ResistanceDetected>) {
-        resistances.push_back(m);
-      } else if constexpr (std::is_same_v<M, protocol::SegmentCompleted>) {
-        completed.push_back(m);
-      } else if constexpr (std::is_same_v<M, protocol::CommandRejected>) {
-        rejected.push_back(m);
+    // While opening, identify answers and reports belong to a session the
+    // sender has not confirmed yet (an older one's, or a stale answer).
+    const bool session_message = type == static_cast<uint8_t>(protocol::MessageType::kIdentifyResponse) ||
+                                 type == static_cast<uint8_t>(protocol::MessageType::kStateReport);
+    if (sender_.opening() && session_message) return;
+    take(f.payload, f.payload_length);
+    if (type == static_cast<uint8_t>(protocol::MessageType::kStateReport)) {
+      // Segments the device had taken when it wrote this report are in
+      // its credits: those before the frame's seq byte.
+      while (!segment_seqs_.empty() && static_cast<uint8_t>(f.seq - segment_seqs_.front() - 1u) < 128u) {
+        segment_seqs_.pop_front();
       }
-    });
+    }
   }
 
   hal::ByteLink& link_;
@@ -307,10 +273,6 @@ class BatchHost final : public protocol::FrameSink {
   uint32_t now_ms_ = 0;
   uint32_t last_sent_ms_ = 0;
   std::deque<uint8_t> segment_seqs_;
-  bool flush_before_next_ = false;
-
- public:
-  uint32_t flushes = 0;
 };
 
 // Tracking figures of one link.
@@ -526,14 +488,14 @@ json run_batch(const Scenario& scenario_in, const BatchOptions& options) {
     host.poll(now_ms, host_silent);
 
     if (!host_silent) {
-      if (phase == Phase::kOpening && host.identified) {
+      if (phase == Phase::kOpening && host.have_identify) {
         host.send(cfg);
         protocol::Unlock u;
         u.config_crc = cfg.config_crc;
         host.send(u);
         phase = Phase::kConfiguring;
-      } else if (phase == Phase::kConfiguring && host.have_report && host.report.config_crc == cfg.config_crc &&
-                 host.report.state == DeviceState::kIdle) {
+      } else if (phase == Phase::kConfiguring && host.have_report && host.last_report.config_crc == cfg.config_crc &&
+                 host.last_report.state == DeviceState::kIdle) {
         phase = Phase::kStreaming;
       }
       if (phase == Phase::kStreaming && scenario.send_segments) {
@@ -638,7 +600,7 @@ json run_batch(const Scenario& scenario_in, const BatchOptions& options) {
   for (const protocol::SegmentCompleted& c : host.completed) completed.push_back(c.segment_id);
 
   // The link figures as the host saw them in the last state report.
-  const protocol::StickyCounters dc = host.have_report ? host.report.counters : rig.device().counters();
+  const protocol::StickyCounters dc = host.have_report ? host.last_report.counters : rig.device().counters();
   json result = {
       {"scenario", scenario.name},
       {"controller", scenario.controller},
@@ -663,7 +625,6 @@ json run_batch(const Scenario& scenario_in, const BatchOptions& options) {
         {"device_tx_dropped", dc.tx_dropped},
         {"host_bad_frames", host.bad_frames()},
         {"host_retransmissions", host.counters().retransmissions},
-        {"host_filler_flushes", host.flushes},
         {"bytes_corrupted", rig.noise().corrupted()},
         {"bytes_dropped", rig.noise().dropped()}}},
       {"overruns", dc.overruns},

@@ -1,5 +1,6 @@
 // A minimal host for the in-memory link: frames commands with a running
-// seq, decodes everything the device sends and keeps it for inspection.
+// seq, decodes everything the device sends and keeps it (DeviceInbox) for
+// inspection.
 // The end-to-end tests drive a Device through it exactly as the gateway
 // does over serial; it does no retransmission (the link is lossless).
 #pragma once
@@ -7,13 +8,14 @@
 #include <cstdint>
 #include <vector>
 
+#include "device_inbox.hpp"
 #include "hal/hardware.hpp"
 #include "protocol/frame.hpp"
 #include "protocol/messages.hpp"
 
 namespace rehap::host {
 
-class HostClient {
+class HostClient : public DeviceInbox {
  public:
   explicit HostClient(hal::ByteLink& link) : link_(link) {}
 
@@ -34,26 +36,7 @@ class HostClient {
   // Reads and decodes everything the device has sent.
   void poll();
 
-  // What arrived, oldest first.
-  uint32_t acks = 0;
-  uint32_t naks = 0;
-  uint32_t heartbeats = 0;
-  uint32_t reports = 0;
   uint32_t bad_frames = 0;
-  bool have_report = false;
-  protocol::StateReport last_report;
-  bool have_identify = false;
-  protocol::IdentifyResponse identify;
-  protocol::DeviceHeartbeat last_heartbeat;
-  std::vector<protocol::FaultRaised> faults;
-  std::vector<protocol::ResistanceDetected> resistances;
-  std::vector<protocol::SegmentCompleted> completed;
-  std::vector<protocol::HoldReached> holds_reached;
-  std::vector<protocol::CommandRejected> rejected;
-  std::vector<protocol::PositionSet> positions_set;
-  uint32_t identify_responses = 0;  // every one, repeats included
-  std::vector<protocol::StateReport> report_log;  // only when keep_reports
-  bool keep_reports = false;
 
  private:
   hal::ByteLink& link_;
