@@ -45,10 +45,12 @@ RehapPid::Config RehapPid::femur_defaults() {
   c.deadzone_ramp_duty = 0.02f;
   c.hold_band_deg = 0.1f;
   c.creep_speed_deg_s = 3.0f;
+  c.creep_min_duty = 0.25f;
   c.catch_speed_deg_s = 5.0f;
   c.breakaway_rate_duty_s = 1.5f;
   c.race_margin_deg_s = 4.0f;
   c.stuck_time_s = 0.04f;
+  c.stuck_travel_deg = 0.2f;
   c.race_bleed_duty_s = 3.0f;
   c.max_duty = 1.0f;
   c.max_slew_duty_s = 8.0f;
@@ -71,6 +73,8 @@ RehapPid::Config RehapPid::tibia_defaults() {
   c.kv_ff_per_deg_s = 1.0f / 293.0f;
   c.stall_torque_nm = 16.8f;
   c.creep_speed_deg_s = 2.0f;
+  c.creep_min_duty = 0.0f;
+  c.stuck_travel_deg = 0.0f;
   c.max_release_duty_s = 40.0f;
   c.catch_speed_deg_s = 7.0f;
   c.breakaway_rate_duty_s = 0.6f;  // 1 % of duty is 3 deg/s on the direct-drive knee
@@ -106,6 +110,7 @@ void RehapPid::reset() {
   broke_loose_ = false;
   slewing_ = false;
   stopped_s_ = 0.0f;
+  stopped_travel_deg_ = 0.0f;
   racing_ = false;
 }
 
@@ -177,12 +182,23 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
   // see motion at. The worm holds the leg inside the hold band (duty 0);
   // outside it, a catch-up burst at catch_speed_deg_s until the link crosses
   // the reference, then rest again.
-  const bool creeping = lt_f(abs_f(sample.reference_deg_s), config_.creep_speed_deg_s);
+  bool creeping = lt_f(abs_f(sample.reference_deg_s), config_.creep_speed_deg_s);
+  // Only a link that needs a stall-monitor-sized duty to move must creep;
+  // a light one follows a slow reference continuously (a femur bursting at
+  // 1 deg/s jerks the knee it carries by +-4 deg/s).
+  if (creeping && is_positive(config_.creep_min_duty) && !is_zero(sample.reference_deg_s) &&
+      is_positive(inv_stall_torque_)) {
+    const float need = abs_f(gravity_feedforward(cached_load_fraction(sample), sign_f(sample.reference_deg_s), false)) +
+                       config_.coulomb_duty + config_.deadzone_duty;
+    creeping = !lt_f(need, config_.creep_min_duty);
+  }
   // How long the encoder has not counted.
   if (sample.measured_deg == last_measured_deg_) {
     stopped_s_ += dt_s;
+    stopped_travel_deg_ += abs_f(sample.reference_deg_s) * dt_s;
   } else {
     stopped_s_ = 0.0f;
+    stopped_travel_deg_ = 0.0f;
     last_measured_deg_ = sample.measured_deg;
   }
   if (!creeping) {
@@ -262,7 +278,8 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
       if (!slewing_) candidate_integral += config_.ki_per_deg_s * error_deg * dt_s;
       // Stuck while the reference moves on (the worm took more than the
       // model said): break it loose at the breakaway rate, as a burst does.
-      if (!slewing_ && gt_f(stopped_s_, config_.stuck_time_s)) {
+      if (!slewing_ && gt_f(stopped_s_, config_.stuck_time_s) &&
+          gt_f(stopped_travel_deg_, config_.stuck_travel_deg)) {
         candidate_integral += w * config_.breakaway_rate_duty_s * dt_s;
       }
     }

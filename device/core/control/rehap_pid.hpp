@@ -78,11 +78,13 @@ class RehapPid final : public Controller {
     // (see update()): at catch_speed_deg_s, the integral ramping at
     // breakaway_rate_duty_s while the link fails to break loose.
     float creep_speed_deg_s;
+    float creep_min_duty;  // ... if it needs at least this duty to move (0: always)
     float catch_speed_deg_s;
     float breakaway_rate_duty_s;
     float race_margin_deg_s;  // faster than commanded by this: bleed the integral
     float race_bleed_duty_s;  // ... at this rate
     float stuck_time_s;       // moving reference, no count for this long: ramp as at breakaway
+    float stuck_travel_deg;   // ... while the reference moved this far (two counts and more)
     float max_duty;
     float max_slew_duty_s;
     float max_release_duty_s;  // |duty| may fall this fast (towards zero)
@@ -146,6 +148,7 @@ class RehapPid final : public Controller {
   bool broke_loose_ = false;
   bool slewing_ = false;
   float stopped_s_ = 0.0f;
+  float stopped_travel_deg_ = 0.0f;  // how far the reference moved meanwhile
   bool lowering_ = false;
   bool racing_ = false;
   float last_measured_deg_ = 0.0f;
