@@ -39,6 +39,17 @@
 //
 // Clamp: |duty| <= max_duty; slew: |d duty / dt| <= max_slew_duty_s.
 //
+// Creep bursts (update()): below creep_speed_deg_s of reference speed a
+// link that needs at least creep_min_duty to move (gravity + friction +
+// dead zone, the stall monitor's 30 % in view) moves in bursts at
+// catch_speed_deg_s and rests in between; a lighter one follows the slow
+// reference continuously (the femur at 1 deg/s, bursting, jerked the knee
+// it carries by +-4 deg/s and made it overspeed or stall). A moving
+// reference whose link has not counted for stuck_time_s, while the
+// reference travelled stuck_travel_deg, ramps the integral as a burst's
+// breakaway does (the travel keeps a slow but moving link from ramping
+// between two counts).
+//
 // Cost: the leg model's two cosines are most of a period's soft-float work,
 // and the angles move at most 0.075 deg per PD period, so the holding torque
 // is re-evaluated only when either angle has moved more than
