@@ -369,8 +369,12 @@ class DeviceLink:
         while not self._closed:
             deadline = self.sender.next_deadline_ms()
             now = self._clock()
-            if deadline is not None and self.sender.is_open:
-                deadline = min(deadline, self._last_tx_ms + KEEPALIVE_MS)  # see _keep_alive
+            sender = self.sender
+            if deadline is not None and sender.is_open and (sender.pending or sender.window_full):
+                # The sender cannot heartbeat now (see _keep_alive): wake for
+                # the keep-alive. Otherwise its own heartbeat deadline comes
+                # first and a keep-alive before it would only double the writes.
+                deadline = min(deadline, self._last_tx_ms + KEEPALIVE_MS)
             delay_s = _IDLE_POLL_S if deadline is None else max(0.0, min(_MAX_POLL_S, (deadline - now) / 1000))
             self._wake.clear()
             self._poll_at_ms = now + int(delay_s * 1000)

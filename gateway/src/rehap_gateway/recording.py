@@ -54,6 +54,13 @@ CREATE TABLE IF NOT EXISTS runs (
 _TERMINAL = {"completed", "cancelled", "failed", "interrupted"}
 
 
+def _kind(message: Any) -> str | None:
+    """An event's ``kind``; None for state and job progress. (A plain
+    ``getattr`` default costs a pydantic ``__getattr__`` miss per report.)"""
+    fields = getattr(message, "__dict__", None)
+    return fields.get("kind") if fields is not None else getattr(message, "kind", None)
+
+
 class RecordingError(RuntimeError):
     """The recording cannot be opened or used (wrong device, unreadable file)."""
 
@@ -167,7 +174,7 @@ class Recorder:
             payload = data.decode()
             self._last_seq = seq
             self._pending.append(
-                (seq, stamped.topic, getattr(stamped, "kind", None), stamped.job_id, stamped.gateway_time_s, payload)
+                (seq, stamped.topic, _kind(stamped), stamped.job_id, stamped.gateway_time_s, payload)
             )
             if stamped.job_id is not None:
                 self._note_run(stamped, seq)
@@ -181,7 +188,7 @@ class Recorder:
         run[1] = seq
         if message.topic == "job":
             run[4] = message.state
-        elif getattr(message, "kind", None) == "job_transition":
+        elif _kind(message) == "job_transition":
             run[4] = message.current
         else:
             return
