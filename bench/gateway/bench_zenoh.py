@@ -307,6 +307,18 @@ def _spawn(args: list[str]) -> subprocess.Popen:
     return proc
 
 
+def stop_processes(procs) -> None:
+    """SIGTERM each process still running, SIGKILL after 5 s."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+
+
 def _wait_ready(proc: subprocess.Popen, what: str) -> None:
     line = proc.stdout.readline().strip()
     if line != "ready":
@@ -369,13 +381,7 @@ def run_once(args: argparse.Namespace) -> dict:
             result = json.loads(subscriber.stdout.readline())
             subscriber.wait(10)
         finally:
-            for proc in reversed(procs):
-                if proc.poll() is None:
-                    proc.terminate()
-                    try:
-                        proc.wait(5)
-                    except subprocess.TimeoutExpired:
-                        proc.kill()
+            stop_processes(reversed(procs))
     window = wall1 - wall0
     result["gateway_cpu_percent_of_core"] = 100.0 * (cpu1 - cpu0) / window
     # per report of the rate the gateway was fed (the subscriber may miss some)

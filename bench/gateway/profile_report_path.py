@@ -33,14 +33,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 BENCH = Path(__file__).resolve().parent / "bench_zenoh.py"
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+sys.path.insert(0, str(BENCH.parent))
+from bench_zenoh import _free_port, stop_processes  # noqa: E402
 
 
 def thread_cpu_s() -> dict[str, float]:
@@ -167,13 +161,7 @@ def main() -> int:
                                          str(Path(tmp) / "profile.db")))
         subscriber.wait(20)
     finally:
-        for proc in (subscriber, sim):
-            if proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(5)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+        stop_processes((subscriber, sim))
     if "profile" in result:
         print(result.pop("profile"))
     print(f"reports {result['reports']} in {result['window_s']:.1f} s ({result['rate_hz']:.1f} Hz), "
