@@ -11,7 +11,7 @@ INSTALLED := $(VENV)/.installed
 .PHONY: run test install sim device test-python test-device firmware-check bench clean
 
 run: sim
-	@bash tools/run.sh
+	@$(REHAP) up
 
 test: device
 	@ctest --test-dir $(DEVICE_BUILD) --output-on-failure --timeout 300
@@ -20,7 +20,8 @@ test: device
 install: $(INSTALLED)
 
 # The venv is rebuilt when a package's dependencies or the pins change.
-$(INSTALLED): constraints.txt requirements-dev.txt $(foreach p,$(PACKAGES),$(p)/pyproject.toml)
+$(INSTALLED): constraints.txt requirements-dev.txt $(foreach p,$(PACKAGES),$(p)/pyproject.toml) tools/system-deps.sh
+	@bash tools/system-deps.sh
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	@$(PY) -m pip install --quiet --disable-pip-version-check -c constraints.txt -r requirements-dev.txt $(foreach p,$(PACKAGES),-e ./$(p))
 	@touch $@
