@@ -128,9 +128,10 @@ def estop(device_id: str, request: Request, who: Principal = Depends(Require(*AN
           db: Session = Depends(db_session)) -> dict[str, Any]:
     """Emergency stop: motors off at once. Any signed-in user may press it."""
     device_id = _device_id(device_id)
-    run_id = None
+    run = None
     view = hub_of(request).view(device_id)
     if view is not None and view.state is not None and view.state.job_id:
-        run_id = db.scalar(select(Run.id).where(Run.job_id == view.state.job_id))
-    reply = send(request, db, who, device_id, Estop(), run_id=run_id)
+        run = db.scalar(select(Run).where(Run.job_id == view.state.job_id))
+    run_id = run.id if run else None
+    reply = send(request, db, who, device_id, Estop(), run_id=run_id, patient_id=run.patient_id if run else None)
     return {"device_id": device_id, "status": reply.status, "job_id": reply.job_id, "run_id": run_id}
