@@ -95,6 +95,10 @@ void RehapPid::configure(const Config& config) {
   inv_stall_torque_ = reciprocal_or_zero(config.stall_torque_nm);
   inv_direction_band_ = reciprocal_or_zero(config.direction_band_deg_s);
   inv_deadzone_ramp_ = reciprocal_or_zero(config.deadzone_ramp_duty);
+  const float creep_margin = config.creep_min_duty - config.coulomb_duty - config.deadzone_duty;
+  creep_by_load_ = is_positive(config.creep_min_duty) && is_positive(inv_stall_torque_);
+  creep_lift_load_ = creep_margin * reciprocal_or_zero(config.gravity_lift_gain);
+  creep_lower_load_ = creep_margin * reciprocal_or_zero(config.gravity_lower_gain);
   reset();
 }
 
@@ -186,16 +190,19 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
   // Only a link that needs a stall-monitor-sized duty to move must creep;
   // a light one follows a slow reference continuously (a femur bursting at
   // 1 deg/s jerks the knee it carries by +-4 deg/s).
-  if (creeping && is_positive(config_.creep_min_duty) && !is_zero(sample.reference_deg_s) &&
-      is_positive(inv_stall_torque_)) {
-    const float need = abs_f(gravity_feedforward(cached_load_fraction(sample), sign_f(sample.reference_deg_s), false)) +
-                       config_.coulomb_duty + config_.deadzone_duty;
-    creeping = !lt_f(need, config_.creep_min_duty);
+  // (Compared as |load| against thresholds precomputed in configure():
+  // need = |load| k + coulomb + dead zone >= creep_min_duty.)
+  if (creeping && creep_by_load_ && !is_zero(sample.reference_deg_s)) {
+    const float load = cached_load_fraction(sample);
+    const bool lifting = is_positive(sample.reference_deg_s) == is_positive(load);
+    creeping = !lt_f(abs_f(load), lifting ? creep_lift_load_ : creep_lower_load_);
   }
   // How long the encoder has not counted.
   if (sample.measured_deg == last_measured_deg_) {
     stopped_s_ += dt_s;
-    stopped_travel_deg_ += abs_f(sample.reference_deg_s) * dt_s;
+    if (is_positive(config_.stuck_travel_deg)) {
+      stopped_travel_deg_ += abs_f(sample.reference_deg_s) * dt_s;
+    }
   } else {
     stopped_s_ = 0.0f;
     stopped_travel_deg_ = 0.0f;
@@ -279,7 +286,7 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
       // Stuck while the reference moves on (the worm took more than the
       // model said): break it loose at the breakaway rate, as a burst does.
       if (!slewing_ && gt_f(stopped_s_, config_.stuck_time_s) &&
-          gt_f(stopped_travel_deg_, config_.stuck_travel_deg)) {
+          (!is_positive(config_.stuck_travel_deg) || gt_f(stopped_travel_deg_, config_.stuck_travel_deg))) {
         candidate_integral += w * config_.breakaway_rate_duty_s * dt_s;
       }
     }

@@ -144,6 +144,9 @@ class RehapPid final : public Controller {
   float inv_stall_torque_ = 0.0f;
   float inv_direction_band_ = 0.0f;
   float inv_deadzone_ramp_ = 0.0f;
+  bool creep_by_load_ = false;    // creep_min_duty > 0 and a stall torque
+  float creep_lift_load_ = 0.0f;  // |load| at which the need reaches creep_min_duty
+  float creep_lower_load_ = 0.0f;
   bool load_valid_ = false;
   float load_femur_deg_ = 0.0f;
   float load_tibia_deg_ = 0.0f;
