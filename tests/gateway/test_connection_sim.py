@@ -33,6 +33,8 @@ def test_identify_checks_the_protocol_and_remembers_the_boot(sim):
             snapshot = service.snapshot()
             assert snapshot["connection"]["state"] == "connected"
             assert snapshot["device"]["state"] == "locked"
+            assert snapshot["connection"]["identity"]["position_valid"] is True  # a power-on boot
+            assert snapshot["device"]["position_valid"] is True
             assert any(isinstance(m, api.ConnectionEvent) and m.status == "connected" for m in service.seen)
 
     run_async(main(), 10)

@@ -287,7 +287,7 @@ class GatewayService:
                 "state": c.state.value, "url": c.url, "last_error": c.last_error,
                 "identity": None if c.identity is None else {
                     "boot_id": c.identity.boot_id, "firmware_version": c.identity.firmware_version,
-                    "queue_capacity": c.identity.queue_capacity},
+                    "queue_capacity": c.identity.queue_capacity, "position_valid": c.identity.position_valid},
                 "sessions": c.stats.sessions, "disconnects": c.stats.disconnects, "reboots_seen": c.stats.reboots_seen,
                 "host_stalls": c.host_stalls,
             },
