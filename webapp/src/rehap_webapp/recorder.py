@@ -232,6 +232,8 @@ class RunRecorder:
                     update.update(state=item.current, reason=item.reason)
                 if update.get("state") in TERMINAL_JOB_STATES:
                     update.setdefault("ended_s", item.gateway_time_s)
+                if update.get("state") == "completed":
+                    update["progress"] = 1.0  # whichever of the final transition and progress comes first
             gap_runs = [(job.run_id, first, last) for device_id, first, last in gaps
                         for job in self._jobs.values() if job.device_id == device_id]
         if rows or gap_runs:
@@ -245,6 +247,7 @@ class RunRecorder:
                     if run.state in TERMINAL_JOB_STATES:  # a final state is never changed back
                         update.pop("state", None)
                         update.pop("ended_s", None)
+                        update.pop("progress", None)
                     for key, value in update.items():
                         setattr(run, key, value)
                 for run_id, first, last in gap_runs:
