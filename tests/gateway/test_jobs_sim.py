@@ -19,7 +19,7 @@ from rehap_gateway.protocol import DeviceState
 
 REHAP_STALLS = pytest.mark.xfail(
     strict=False,
-    reason="the rehap controller is being re-tuned in device/: with the device at 01f6b9a it latches a stall "
+    reason="the rehap controller is being re-tuned in device/: with the device at 01f6b9a and 04ce907 it latches a stall "
            "fault on this routine's slow 1-degree moves (it completed with the device at b61a8c1)",
 )
 
