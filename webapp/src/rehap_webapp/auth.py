@@ -144,7 +144,7 @@ class Require:
     def __repr__(self) -> str:
         return f"Require({', '.join(sorted(self.roles))})"
 
-    def __call__(self, request: HTTPConnection, db: Session = Depends(db_session)) -> Principal:
+    def __call__(self, request: HTTPConnection) -> Principal:
         websocket = request.scope["type"] == "websocket"
 
         def refuse(code: int, reason: str, **headers: str) -> Exception:
@@ -152,7 +152,8 @@ class Require:
                 return WebSocketException(code=4000 + code, reason=reason)
             return HTTPException(code, reason, headers=headers or None)
 
-        principal = authenticate(request, db)
+        with request.app.state.db.sessions() as db:  # its own short session: a WebSocket must not hold one
+            principal = authenticate(request, db)
         if principal is None:
             raise refuse(status.HTTP_401_UNAUTHORIZED,
                          "not signed in: log in (POST /api/auth/login) or send Authorization: Bearer TOKEN",

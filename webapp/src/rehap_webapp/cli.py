@@ -61,6 +61,8 @@ def run_web(args: argparse.Namespace) -> int:
         return 2
     try:
         listener = socket.create_server((settings.host, settings.port))
+        # small responses go out at once (accepted sockets inherit it): no Nagle / delayed-ACK stall
+        listener.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     except OSError as error:
         print(f"rehap web: cannot listen on {settings.host}:{settings.port}: {error.strerror}", file=sys.stderr)
         return 2
