@@ -43,6 +43,7 @@ bench: install device
 	@echo "== routine check (10,000 lines) =="; $(PY) bench/routine_check.py
 	@echo "== plant model =="; $(DEVICE_BUILD)/bench_plant device/sim/plant_default.json
 	@echo "== firmware cost on the Cortex-M3 (qemu) =="; bash bench/firmware_cycles/run.sh
+	@echo "== webapp API latency, 20 WebSocket clients at 10 Hz =="; $(PY) bench/webapp/bench_api.py
 
 clean:
 	rm -rf build $(VENV)

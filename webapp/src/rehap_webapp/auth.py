@@ -28,7 +28,7 @@ from typing import Iterator
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from fastapi import Depends, HTTPException, WebSocketException, status
+from fastapi import HTTPException, WebSocketException, status
 from starlette.requests import HTTPConnection
 from sqlalchemy import select
 from sqlalchemy.orm import Session
