@@ -16,6 +16,7 @@
 #include "protocol/host_sender.hpp"
 #include "protocol/messages.hpp"
 #include "device_inbox.hpp"
+#include "fault_schedule.hpp"
 #include "safety/faults.hpp"
 #include "sim_rig.hpp"
 
@@ -26,15 +27,6 @@ using nlohmann::json;
 namespace {
 
 [[noreturn]] void bad(const std::string& what) { throw std::runtime_error("scenario: " + what); }
-
-int parse_link(const json& v) {
-  if (v.is_string()) {
-    const std::string s = v.get<std::string>();
-    if (s == "a" || s == "femur") return 0;
-    if (s == "b" || s == "tibia") return 1;
-  }
-  bad("link must be \"a\" (femur) or \"b\" (tibia), got " + v.dump());
-}
 
 LinkLimitsSpec parse_limits(const json& j, LinkLimitsSpec base) {
   for (auto it = j.begin(); it != j.end(); ++it) {
@@ -58,10 +50,6 @@ const char* state_name(DeviceState s) {
   return "?";
 }
 
-const std::vector<std::string> kFaultTypes = {
-    "encoder_stuck", "encoder_lost", "encoder_jump", "motor_stall", "motor_jam", "wire_cut",
-    "supply_sag", "patient_resist", "serial_noise", "host_silence", "motor_reversed", "bridge_stuck",
-    "estop"};
 
 }  // namespace
 
@@ -128,24 +116,7 @@ Scenario parse_scenario(const json& j) {
     if (l.contains("tibia")) s.tibia_limits = parse_limits(l.at("tibia"), s.tibia_limits);
   }
   s.resistance_sensitivity = j.value("resistance_sensitivity", s.resistance_sensitivity);
-  if (j.contains("faults")) {
-    for (const json& f : j.at("faults")) {
-      FaultInjection fi;
-      fi.type = f.at("type").get<std::string>();
-      if (fi.type == "jam") fi.type = "motor_jam";
-      if (std::find(kFaultTypes.begin(), kFaultTypes.end(), fi.type) == kFaultTypes.end()) {
-        bad("unknown fault type \"" + fi.type + "\"");
-      }
-      fi.at_s = f.value("at_s", 0.0);
-      fi.until_s = f.value("until_s", -1.0);
-      if (f.contains("link")) fi.link = parse_link(f.at("link"));
-      fi.params = f;
-      const bool needs_link = fi.type != "supply_sag" && fi.type != "serial_noise" && fi.type != "host_silence" &&
-                              fi.type != "estop";
-      if (needs_link && fi.link < 0) bad("fault \"" + fi.type + "\" needs a \"link\"");
-      s.faults.push_back(fi);
-    }
-  }
+  if (j.contains("faults")) s.faults = parse_fault_schedule(j.at("faults"), true);
   s.seed = j.value("seed", s.seed);
   s.boot_id = j.value("boot_id", s.boot_id);
   s.settle_s = j.value("settle_s", s.settle_s);
@@ -333,62 +304,6 @@ struct LinkStats {
   }
 };
 
-hal::Link link_of(int i) { return i == 0 ? hal::Link::kFemur : hal::Link::kTibia; }
-
-LoadProfile load_profile_of(const FaultInjection& f) {
-  LoadProfile p;
-  const std::string kind = f.params.value("kind", std::string("resist"));
-  p.kind = kind == "fixed" ? LoadProfile::Kind::kFixed : LoadProfile::Kind::kResist;
-  if (f.params.contains("profile")) {
-    for (const json& pt : f.params.at("profile")) {
-      p.points.push_back({f.at_s + pt.at(0).get<double>(), pt.at(1).get<double>()});
-    }
-  } else {
-    const double torque = f.params.value("torque_nm", 10.0);
-    const double ramp = f.params.value("ramp_s", 0.1);
-    const double hold = f.params.value("hold_s", 1e6);
-    p = LoadProfile::pulse(p.kind, f.at_s, ramp, hold, torque);
-  }
-  return p;
-}
-
-// Applies (on = true) or removes one injection.
-void apply_fault(SimRig& rig, const FaultInjection& f, bool on, bool& host_silent) {
-  Plant& plant = rig.plant();
-  const hal::Link link = link_of(std::max(0, f.link));
-  if (f.type == "encoder_stuck") {
-    plant.set_encoder_stuck(link, on);
-  } else if (f.type == "encoder_lost" || f.type == "encoder_jump") {
-    // Lost edges (or an unplugged encoder's noise): the count jumps; the
-    // decoder flags it unless "flag": false.
-    if (on) plant.inject_encoder_jump(link, f.params.value("counts", -200), f.params.value("flag", f.type == "encoder_lost"));
-  } else if (f.type == "motor_stall" || f.type == "motor_jam") {
-    plant.set_jammed(link, on);
-  } else if (f.type == "wire_cut") {
-    plant.set_wire_cut(link, on);
-  } else if (f.type == "supply_sag") {
-    plant.set_supply_drop_v(on ? f.params.value("drop_v", 3.0) : 0.0);
-  } else if (f.type == "patient_resist") {
-    plant.set_patient_load(link, on ? load_profile_of(f) : LoadProfile{});
-  } else if (f.type == "serial_noise") {
-    const double rate = on ? f.params.value("rate", 0.01) : 0.0;
-    const double drop_share = f.params.value("drop_fraction", 0.5);
-    const std::string dir = f.params.value("direction", std::string("both"));
-    NoisyLink::Rates r{rate * (1.0 - drop_share), rate * drop_share};
-    NoisyLink::Rates none{};
-    rig.noise().set_rx(dir == "both" || dir == "to_device" ? r : none);
-    rig.noise().set_tx(dir == "both" || dir == "to_host" ? r : none);
-  } else if (f.type == "host_silence") {
-    host_silent = on;
-  } else if (f.type == "motor_reversed") {
-    rig.set_motor_reversed(link, on);
-  } else if (f.type == "bridge_stuck") {
-    rig.set_bridge_stuck(link, on, f.params.value("duty", 1.0));
-  } else if (f.type == "estop") {
-    if (on) rig.device().emergency_stop();
-  }
-}
-
 // The scenario's "safety" entries onto the firmware's defaults; the result
 // must still be a valid configuration (SafetyConfig::valid()).
 void apply_safety_overrides(safety::SafetyConfig& c, const std::map<std::string, double>& overrides) {
@@ -452,11 +367,7 @@ json run_batch(const Scenario& scenario_in, const BatchOptions& options) {
   uint32_t last_id = 0;
   double tail_until_s = 0.0;
   double motion_started_s = -1.0;
-  bool host_silent = false;
-
-  std::vector<bool> applied(scenario.faults.size(), false);
-  std::vector<bool> removed(scenario.faults.size(), false);
-  json injections = json::array();
+  FaultSchedule schedule(scenario.faults);
 
   LinkStats stats[2];
   json states = json::array();
@@ -471,20 +382,8 @@ json run_batch(const Scenario& scenario_in, const BatchOptions& options) {
     const double t = rig.now_s();
     const uint32_t now_ms = static_cast<uint32_t>(rig.now_us() / 1000u);
 
-    for (size_t k = 0; k < scenario.faults.size(); ++k) {
-      const FaultInjection& f = scenario.faults[k];
-      if (!applied[k] && t >= f.at_s - 1e-9) {
-        applied[k] = true;
-        apply_fault(rig, f, true, host_silent);
-        injections.push_back({{"type", f.type}, {"link", f.link < 0 ? json() : json(f.link == 0 ? "a" : "b")},
-                              {"at_s", t}});
-      }
-      if (applied[k] && !removed[k] && f.until_s >= 0.0 && t >= f.until_s - 1e-9) {
-        removed[k] = true;
-        apply_fault(rig, f, false, host_silent);
-      }
-    }
-
+    schedule.step(rig, t);
+    const bool host_silent = schedule.host_silent();
     host.poll(now_ms, host_silent);
 
     if (!host_silent) {
@@ -547,7 +446,7 @@ json run_batch(const Scenario& scenario_in, const BatchOptions& options) {
     const device::Device& dev = rig.device();
     double ref[2], pos[2], meas[2], out[2], spd[2];
     for (int i = 0; i < 2; ++i) {
-      const hal::Link l = link_of(i);
+      const hal::Link l = i == 0 ? hal::Link::kFemur : hal::Link::kTibia;
       ref[i] = dev.reference_deg(l);
       pos[i] = plant.angle_deg(l);
       meas[i] = dev.measured_deg(l);
@@ -611,7 +510,7 @@ json run_batch(const Scenario& scenario_in, const BatchOptions& options) {
       {"faults", faults},
       {"resistance", resist},
       {"rejected", rejected},
-      {"injections", injections},
+      {"injections", schedule.log()},
       {"states", states},
       {"final_state", state_name(rig.device().state())},
       {"segments_sent", next_segment},

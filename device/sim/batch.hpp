@@ -15,6 +15,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "fault_schedule.hpp"
 #include "plant_params.hpp"
 
 namespace rehap::sim {
@@ -27,14 +28,6 @@ struct ScenarioSegment {
   float tibia_end_deg = 0.0f;
 };
 
-// A scheduled injection (README.md lists every type and its fields).
-struct FaultInjection {
-  std::string type;
-  double at_s = 0.0;
-  double until_s = -1.0;  // < 0: for good
-  int link = -1;          // 0 femur ("a"), 1 tibia ("b"); -1 where none applies
-  nlohmann::json params;  // the rest of the entry
-};
 
 struct LinkLimitsSpec {
   float min_deg;

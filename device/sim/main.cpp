@@ -29,6 +29,7 @@ const char* kUsage =
     "  --noise RATE          serial noise per byte, both directions (real time)\n"
     "  --speed X             simulated seconds per wall second (real time; default 1)\n"
     "  --duration S          stop after S simulated seconds (real time; default: until SIGINT/SIGTERM)\n"
+    "  --faults FILE         real time: fault injections by simulated time (a JSON array, as a scenario's \"faults\")\n"
     "  --csv FILE            batch: write the time series\n";
 
 [[noreturn]] void usage_error(const std::string& what) {
@@ -69,6 +70,7 @@ int main(int argc, char** argv) {
   double height_m = -1.0;
   double weight_kg = -1.0;
   bool have_boot_id = false;
+  std::string faults_path;
 
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -121,6 +123,8 @@ int main(int argc, char** argv) {
       if (!(rt.speed > 0.0)) usage_error("--speed must be positive");
     } else if (a == "--duration") {
       rt.duration_s = to_double(a, value());
+    } else if (a == "--faults") {
+      faults_path = value();
     } else {
       usage_error("unknown argument \"" + a + "\"");
     }
@@ -129,6 +133,7 @@ int main(int argc, char** argv) {
   try {
     if (!batch_path.empty()) {
       if (rt.pty || rt.tcp) usage_error("--batch runs alone: no --pty or --tcp");
+      if (!faults_path.empty()) usage_error("--faults is for real time: a batch scenario has its own \"faults\"");
       std::ifstream in(batch_path);
       if (!in) throw std::runtime_error("cannot read " + batch_path);
       nlohmann::json j = nlohmann::json::parse(in);
@@ -149,6 +154,11 @@ int main(int argc, char** argv) {
     if (weight_kg > 0.0) params.patient_weight_kg = weight_kg;
     rehap::sim::apply_overrides(params, overrides);
     rehap::sim::validate(params);
+    if (!faults_path.empty()) {
+      std::ifstream in(faults_path);
+      if (!in) throw std::runtime_error("cannot read " + faults_path);
+      rt.faults = rehap::sim::parse_fault_schedule(nlohmann::json::parse(in), false);
+    }
     if (!have_boot_id) {
       std::random_device rd;
       rt.boot_id = rd() ^ (rd() << 16);

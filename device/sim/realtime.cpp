@@ -221,6 +221,8 @@ int run_realtime(const PlantParams& params, const RealtimeOptions& options) {
                params.patient_height_m, params.patient_weight_kg, options.speed);
 
   rig.start();
+  FaultSchedule schedule(options.faults);
+  size_t announced = 0;
   using clock = std::chrono::steady_clock;
   clock::time_point base = clock::now();
   uint64_t base_sim_us = 0;
@@ -239,7 +241,11 @@ int run_realtime(const PlantParams& params, const RealtimeOptions& options) {
     // task reads every 2 ms; inside a slice it steps release by release).
     while (rig.now_us() < target && !g_stop) {
       rig.run_until_us(std::min<uint64_t>(target, rig.now_us() + 1000u));
+      schedule.step(rig, rig.now_s());
       pump(rig, *port);
+    }
+    for (; announced < schedule.log().size(); ++announced) {
+      std::fprintf(stderr, "rehap-sim: injected %s\n", schedule.log()[announced].dump().c_str());
     }
     pump(rig, *port);
     if (options.duration_s > 0.0 && rig.now_s() >= options.duration_s) break;

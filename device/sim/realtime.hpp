@@ -5,7 +5,9 @@
 
 #include <cstdint>
 #include <string>
+#include <vector>
 
+#include "fault_schedule.hpp"
 #include "plant_params.hpp"
 
 namespace rehap::sim {
@@ -22,6 +24,7 @@ struct RealtimeOptions {
   double noise_drop_fraction = 0.5;
   double duration_s = 0.0;   // 0: until SIGINT/SIGTERM
   std::string status_path;   // optional: a JSON line of the truth, each second
+  std::vector<FaultInjection> faults;  // --faults FILE: scheduled by simulated time
 };
 
 // Runs until a signal (or duration_s); returns the exit code.

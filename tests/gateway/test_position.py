@@ -1,6 +1,7 @@
 """The gateway's side of a lost position, against a scripted device (the
-running simulator cannot lose its position yet: no encoder fault can be
-injected into it in real time). The device reports ``position_valid = 0``
+same flow against the real simulator is in test_position_sim.py; the
+scripted one also reaches the race the simulator cannot time: the position
+lost between the gateway's check and the unlock). The device reports ``position_valid = 0``
 (after an encoder fault and clear_fault): a job or a jog is refused with
 ``position_unknown`` before anything is sent; set_position is sent with the
 therapist's angles and accepted once a report shows the position valid;

@@ -3,14 +3,16 @@ device's joint angles are re-referenced only while it is LOCKED with no job,
 inside the envelope; the state says whether the position is valid, and the
 device's position_set event is published with the angles before and after.
 
-(The loss of the position itself — an encoder fault, then unlock refused
-with position_unknown until set_position — needs an encoder fault injected
-into the running simulator; see test_position.py for the gateway's side of
-it against a scripted device.)"""
+The loss of the position itself: rehap-sim --faults makes the femur's
+encoder count jump in the running simulator; the device faults, clear_fault brings it
+back LOCKED with the position unknown, a job is refused with
+position_unknown until set_position, then a job runs."""
 
 from __future__ import annotations
 
-from conftest import ROUTINE, gateway, run_async, start_running
+import json
+
+from conftest import ROUTINE, gateway, run_async, start_job, start_running, until
 
 from rehap_gateway.api import models as api
 from rehap_gateway.protocol import DeviceState
@@ -73,3 +75,34 @@ def test_set_position_re_references_a_locked_device_and_is_refused_where_it_does
             assert service.control.report.commands_rejected == 0, "the gateway never sent what the device refuses"
 
     run_async(main(), 30)
+
+
+def test_a_position_lost_to_an_encoder_fault_refuses_jobs_until_set_position(make_sim, transport, tmp_path):
+    faults = tmp_path / "faults.json"
+    # The femur's count jumps by 200 edges 1 s after power-up, without the
+    # decoder's quadrature flag (that one is sticky until a reset, so the
+    # fault could not be cleared): encoder_jump, and the position is lost.
+    faults.write_text(json.dumps([{"type": "encoder_jump", "link": "a", "at_s": 1.0, "counts": -200, "flag": False}]))
+    sim = make_sim(transport, "--faults", str(faults))
+
+    async def main():
+        async with gateway(sim.url) as service:
+            await until(lambda: service.control.report is not None and service.control.report.fault_code != 0, 5, "the encoder fault")
+            fault = service.control.report.fault_code
+            cleared = await service.command(api.ClearFault(fault_code=fault))
+            assert cleared.accepted, cleared
+            await until(lambda: service.control.report.state == DeviceState.LOCKED, 2, "LOCKED after clear_fault")
+            assert service.control.report.position_valid == 0, "clear_fault never restores a lost position"
+            assert [m for m in service.seen if isinstance(m, api.State)][-1].position_valid is False
+
+            refused = await service.command(start_job(ROUTINE))
+            assert refused.refusal == "position_unknown" and "set_position" in refused.reason, refused
+
+            # the therapist puts the leg at a known pose and confirms it
+            reply = await service.command(api.SetPosition(femur_deg=0.0, tibia_deg=0.0, issued_by="therapist"))
+            assert reply.accepted and reply.detail["position_valid"] is True, reply
+            job = await start_running(service, ROUTINE, executed_ms=None)
+            await service.runner.wait_final(job, 10)
+            assert job.state.value == "completed", job.snapshot()
+
+    run_async(main(), 40)
