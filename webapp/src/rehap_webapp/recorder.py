@@ -72,7 +72,7 @@ def _row(run_id: int, record: Any) -> dict[str, Any]:
 class RunRecorder:
     def __init__(self, db: Database) -> None:
         self.db = db
-        self._jobs: dict[str, _Job] = {}
+        self._jobs: dict[tuple[str, str], _Job] = {}  # (device_id, job_id)
         self._starting: dict[str, _Starting] = {}
         self._lock = threading.Lock()
         self._inbox: queue.Queue[Any] = queue.Queue()
@@ -92,7 +92,7 @@ class RunRecorder:
             ).all()
         with self._lock:
             for run_id, job_id, device_id, last_seq in unfinished:
-                self._jobs[job_id] = _Job(device_id, run_id, last_seq or 0)
+                self._jobs[(device_id, job_id)] = _Job(device_id, run_id, last_seq or 0)
         self._thread.start()
 
     def close(self) -> None:
@@ -111,7 +111,7 @@ class RunRecorder:
     def bind(self, device_id: str, job_id: str, run_id: int) -> None:
         """The run row is committed: the job's records (those held too) are written."""
         with self._lock:
-            self._jobs[job_id] = _Job(device_id, run_id)
+            self._jobs[(device_id, job_id)] = _Job(device_id, run_id)
             held = self._done_starting(device_id)
         self._inbox.put(held)
 
@@ -146,7 +146,7 @@ class RunRecorder:
     def attach(self, client: GatewayClient) -> None:
         """Follows a device: from after the last stored record of its unfinished runs, else live."""
         with self._lock:
-            mine = [(job_id, job) for job_id, job in self._jobs.items() if job.device_id == client.device_id]
+            mine = [(key[1], job) for key, job in self._jobs.items() if job.device_id == client.device_id]
         starts = []
         for job_id, job in mine:
             if job.last_seq:
@@ -205,23 +205,24 @@ class RunRecorder:
         rows: list[dict[str, Any]] = []
         updates: dict[int, dict[str, Any]] = {}
         gaps: list[tuple[str, int, int]] = []
-        last_seq: dict[str, int] = {}
-        seen: set[tuple[str, int]] = set()
+        last_seq: dict[tuple[str, str], int] = {}
+        seen: set[tuple[tuple[str, str], int]] = set()
         with self._lock:
             for item in sorted(batch, key=lambda i: (0, 0) if isinstance(i, tuple) else (1, i.seq)):
                 if isinstance(item, tuple):
                     gaps.append(item[1:])
                     continue
-                job = self._jobs.get(item.job_id) if item.job_id else None
+                key = (item.device_id, item.job_id)  # a gateway's job ids are its own: unique per device
+                job = self._jobs.get(key) if item.job_id else None
                 if job is None:
                     starting = self._starting.get(item.device_id)
                     if starting is not None and item.job_id and len(starting.held) < 100_000:
                         starting.held.append(item)
                     continue
-                if item.seq <= last_seq.get(item.job_id, job.last_seq) or (item.job_id, item.seq) in seen:
+                if item.seq <= last_seq.get(key, job.last_seq) or (key, item.seq) in seen:
                     continue
-                seen.add((item.job_id, item.seq))
-                last_seq[item.job_id] = item.seq
+                seen.add((key, item.seq))
+                last_seq[key] = item.seq
                 rows.append(_row(job.run_id, item))
                 update = updates.setdefault(job.run_id, {})
                 if isinstance(item, JobProgress):
@@ -255,9 +256,9 @@ class RunRecorder:
                     if run is not None and run.state not in TERMINAL_JOB_STATES:
                         run.gaps = [*run.gaps, [first, last]]
         with self._lock:
-            for job_id, seq in last_seq.items():
-                if job_id in self._jobs:
-                    self._jobs[job_id].last_seq = seq
+            for key, seq in last_seq.items():
+                if key in self._jobs:
+                    self._jobs[key].last_seq = seq
         self.written += len(rows)
         if gap_runs:
             log.warning("the gateway could no longer give records %s", json.dumps(gap_runs))

@@ -129,9 +129,10 @@ class Run(Base):
     """One routine run on a device for a patient: the gateway's job ``job_id``."""
 
     __tablename__ = "runs"
+    __table_args__ = (UniqueConstraint("device_id", "job_id", name="uq_runs_device_id"),)  # job ids are each gateway's own
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    job_id: Mapped[str] = mapped_column(String(64), unique=True)
+    job_id: Mapped[str] = mapped_column(String(64))
     device_id: Mapped[str] = mapped_column(String(64), index=True)
     patient_id: Mapped[int] = mapped_column(ForeignKey("patients.id"), index=True)
     routine_id: Mapped[int] = mapped_column(ForeignKey("routines.id"))

@@ -56,7 +56,7 @@ def _out(view: DeviceView, db: Session) -> DeviceOut:
     state, job = view.state, view.job
     job_out = None
     if job is not None:
-        run_id = db.scalar(select(Run.id).where(Run.job_id == job.job_id))
+        run_id = db.scalar(select(Run.id).where(Run.device_id == view.device_id, Run.job_id == job.job_id))
         job_out = {"job_id": job.job_id, "state": job.state, "progress": job.progress, "elapsed_s": job.elapsed_s,
                    "total_s": job.total_s, "run_id": run_id}
     return DeviceOut(id=view.device_id, present=view.present, state=state.state if state else None,
@@ -118,7 +118,7 @@ def start_run(device_id: str, body: RunStart, request: Request, who: Principal =
     except BaseException:
         recorder.forget(device_id)
         raise
-    run = db.scalar(select(Run).where(Run.job_id == reply.job_id))
+    run = db.scalar(select(Run).where(Run.device_id == device_id, Run.job_id == reply.job_id))
     recorder.bind(device_id, run.job_id, run.id)
     return run_out(run)
 
@@ -131,7 +131,7 @@ def estop(device_id: str, request: Request, who: Principal = Depends(Require(*AN
     run = None
     view = hub_of(request).view(device_id)
     if view is not None and view.state is not None and view.state.job_id:
-        run = db.scalar(select(Run).where(Run.job_id == view.state.job_id))
+        run = db.scalar(select(Run).where(Run.device_id == device_id, Run.job_id == view.state.job_id))
     run_id = run.id if run else None
     reply = send(request, db, who, device_id, Estop(), run_id=run_id, patient_id=run.patient_id if run else None)
     return {"device_id": device_id, "status": reply.status, "job_id": reply.job_id, "run_id": run_id}
