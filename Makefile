@@ -8,12 +8,12 @@ PACKAGES := routines gateway webapp
 DEVICE_BUILD := build/device
 INSTALLED := $(VENV)/.installed
 
-.PHONY: run test install sim device test-python test-device firmware-check bench clean
+.PHONY: run test install sim device console test-python test-device firmware-check bench clean
 
-run: sim
+run: sim console
 	@$(REHAP) up
 
-test: device
+test: device console
 	@ctest --test-dir $(DEVICE_BUILD) --output-on-failure --timeout 300
 	@tools/loopback-only $(PY) -m pytest
 
@@ -35,15 +35,30 @@ sim: install
 device: sim
 	@cmake --build $(DEVICE_BUILD)
 
+# The therapist console: npm ci from the lockfile (exact versions; no install
+# scripts), then esbuild bundles webapp/console/src into the webapp's static/console/.
+CONSOLE := webapp/console
+CONSOLE_BUNDLE := webapp/src/rehap_webapp/static/console/console.js
+console: $(CONSOLE_BUNDLE)
+
+$(CONSOLE)/node_modules/.installed: $(CONSOLE)/package.json $(CONSOLE)/package-lock.json
+	@command -v npm >/dev/null || { echo "console: npm (Node.js 20) is needed to build the console" >&2; exit 1; }
+	@cd $(CONSOLE) && npm ci --ignore-scripts --no-audit --no-fund --loglevel=error
+	@touch $@
+
+$(CONSOLE_BUNDLE): $(CONSOLE)/node_modules/.installed $(CONSOLE)/build.mjs $(shell find $(CONSOLE)/src -type f 2>/dev/null)
+	@cd $(CONSOLE) && node build.mjs
+
 firmware-check:
 	@bash device/tools/firmware-check.sh
 
 # Benchmarks print their figures; they are not tests and gate nothing.
-bench: install device
+bench: install device console
 	@echo "== routine check (10,000 lines) =="; $(PY) bench/routine_check.py
 	@echo "== plant model =="; $(DEVICE_BUILD)/bench_plant device/sim/plant_default.json
 	@echo "== firmware cost on the Cortex-M3 (qemu) =="; bash bench/firmware_cycles/run.sh
 	@echo "== webapp API latency, 20 WebSocket clients at 10 Hz =="; $(PY) bench/webapp/bench_api.py
+	@echo "== console: main thread's longest task during a run's live plot (20 Hz) =="; tools/loopback-only $(PY) bench/console/bench_live_plot.py
 
 clean:
-	rm -rf build $(VENV)
+	rm -rf build $(VENV) $(CONSOLE)/node_modules webapp/src/rehap_webapp/static/console

@@ -14,6 +14,7 @@ from typing import AsyncIterator
 
 from fastapi import FastAPI
 from fastapi.responses import HTMLResponse
+from fastapi.staticfiles import StaticFiles
 
 from rehap_gateway.api.zenoh_config import ZenohSettings
 
@@ -24,10 +25,15 @@ from .gateways import DeviceHub
 from .live import LiveHub
 from .live import router as live_router
 from .recorder import RunRecorder
-from .routers import auth, devices, patients, routines, runs
+from .routers import auth, capture, devices, patients, preferences, routines, runs
+from .routers import teach as teach_router
 from .settings import WebSettings
+from .teach import TeachServer
 
 __all__ = ["create_app"]
+
+NOT_BUILT = ("<!doctype html><title>Rehap</title><h1>Rehap</h1><p>The console is not built: run <code>make console</code> "
+             "(or <code>make run</code>), which bundles <code>webapp/console/</code>. The REST API is at <a href=\"/docs\">/docs</a>.</p>")
 
 
 def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> FastAPI:
@@ -37,12 +43,14 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.live.attach(asyncio.get_running_loop())
+        app.state.teach.attach(asyncio.get_running_loop())  # viser starts on first use
         app.state.recorder.start()
         if app.state.hub is not None:
             app.state.hub.start()
         try:
             yield
         finally:
+            await asyncio.to_thread(app.state.teach.stop)
             if app.state.hub is not None:
                 await asyncio.to_thread(app.state.hub.close)
             await asyncio.to_thread(app.state.recorder.idle, 2.0)
@@ -65,14 +73,24 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
     if app.state.hub is not None:
         app.state.hub.on_device(app.state.recorder.attach)
         app.state.hub.add_listener(app.state.live.publish)
+    app.state.teach = TeachServer(device_state=teach_router.device_pose_reader(app.state.hub))
     install_handlers(app)
-    for module in (auth, patients, routines, devices, runs):
+    for module in (auth, preferences, patients, routines, devices, runs, capture):
         app.include_router(module.router)
     app.include_router(live_router)
-    index = (resources.files("rehap_webapp") / "static" / "index.html").read_text("utf-8")
+    app.include_router(teach_router.router)
+    # The therapist console: one page (static/index.html) and its bundle (static/console/, built by
+    # `make console` from webapp/console/). The page and bundle hold no data: everything they show
+    # comes from the API behind the login, so they are public like the sign-in form they show.
+    static = resources.files("rehap_webapp") / "static"
+    index = (static / "index.html").read_text("utf-8")
+    bundle = static / "console"
+    app.mount("/console", StaticFiles(directory=str(bundle), check_dir=False), name="console")
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
-    def home() -> str:
-        return index
+    def home() -> HTMLResponse:
+        if not (bundle / "console.js").is_file():
+            return HTMLResponse(NOT_BUILT, status_code=503)
+        return HTMLResponse(index, headers={"Cache-Control": "no-cache"})
 
     return app

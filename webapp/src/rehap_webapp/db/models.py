@@ -31,6 +31,7 @@ class User(Base):
     role: Mapped[str] = mapped_column(String(16))
     created_s: Mapped[float] = mapped_column(Float)
     disabled: Mapped[bool] = mapped_column(default=False)
+    language: Mapped[str] = mapped_column(String(8), default="en", server_default="en")  # the console's: en | es
 
 
 class WebSession(Base):

@@ -122,6 +122,17 @@ def cancel(run_id: int, request: Request, who: Principal = Depends(Require("ther
     return _control(request, db, who, run_id, Cancel())
 
 
+@router.post("/{run_id}/discomfort")
+def run_discomfort(run_id: int, request: Request, who: Principal = Depends(Require(*ANY_ROLE)),
+                   db: Session = Depends(db_session)) -> dict[str, Any]:
+    """The patient's "stop, it hurts": the device backs off and holds. Any signed-in user may
+    press it (a patient's discomfort must always be reportable); audited with the angles."""
+    from .capture import discomfort  # here: capture imports devices, which imports this module
+
+    run = get_run(db, run_id)
+    return discomfort(request, db, who, run.device_id, run)
+
+
 @router.get("/{run_id}/telemetry", response_model=None)
 def telemetry(run_id: int, format: Literal["json", "csv"] = "json",
               max_points: int | None = Query(default=None, ge=2, le=1_000_000,
