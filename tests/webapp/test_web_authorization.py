@@ -53,7 +53,8 @@ def _call(client: TestClient, method: str, path: str, kind: str):
     """The status (http) or the close code (ws) the route answers with."""
     if kind == "ws":
         with pytest.raises(WebSocketDisconnect) as closed:
-            with client.websocket_connect(_url(path)) as ws:
+            # wss: the session cookie is Secure (TestClient's default ws:// would leave it out)
+            with client.websocket_connect("wss://testserver" + _url(path)) as ws:
                 ws.receive_text()
         return closed.value.code
     return client.request(method, _url(path), json={} if method in UNSAFE else None).status_code

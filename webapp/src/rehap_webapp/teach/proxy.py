@@ -1,0 +1,121 @@
+"""The only way to the teach-mode viser server: through the webapp, signed in.
+
+HTTP: ``GET /teach/<path>`` is fetched from ``http://127.0.0.1:<viser port>/<path>``
+(viser serves its page and assets on the same port as its WebSocket).
+
+WebSocket: viser's page connects to the URL it was loaded from
+(``wss://<webapp>/teach``); the webapp accepts it after the same checks as
+every cookie WebSocket (session, role, ``Origin``) and pumps frames both ways
+to a ``websockets`` client connection to viser, with viser's version
+subprotocol (``viser-v<version>``) passed through. Every client -> server
+frame is decoded (msgpack, a ``type`` field) and the ones in
+``REFUSED_CLIENT_MESSAGES`` — viser's share-tunnel request and disconnect —
+are dropped and logged; so are frames that are not viser messages at all.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import Any
+
+import httpx
+import msgspec
+import websockets
+from fastapi import WebSocket
+from starlette.responses import Response
+from websockets.asyncio.client import connect
+from websockets.typing import Subprotocol
+
+from .server import REFUSED_CLIENT_MESSAGES, TeachServer
+
+__all__ = ["client_message_type", "proxy_http", "proxy_websocket"]
+
+log = logging.getLogger(__name__)
+
+MAX_CLIENT_FRAME = 4 * 1024 * 1024  # teach mode has no uploads; viser's own limit is 50 MB
+MAX_SERVER_FRAME = 64 * 1024 * 1024
+_PASSED_HEADERS = ("content-type", "content-encoding", "content-length", "last-modified", "etag")
+SECURITY_HEADERS = {
+    "Cache-Control": "no-store",
+    "X-Content-Type-Options": "nosniff",
+    "X-Frame-Options": "SAMEORIGIN",
+    "Content-Security-Policy": "frame-ancestors 'self'",
+    "Referrer-Policy": "same-origin",
+}
+
+
+def client_message_type(frame: bytes) -> str | None:
+    """The ``type`` of a viser client -> server message, or None if it is not one."""
+    try:
+        message = msgspec.msgpack.decode(frame)
+    except (msgspec.DecodeError, ValueError, TypeError):
+        return None
+    kind = message.get("type") if isinstance(message, dict) else None
+    return kind if isinstance(kind, str) else None
+
+
+async def proxy_http(teach: TeachServer, path: str, query: str, accept_encoding: str | None) -> Response:
+    port = await asyncio.to_thread(lambda: teach.port)
+    url = f"http://127.0.0.1:{port}/{path}" + (f"?{query}" if query else "")
+    headers = {"Accept-Encoding": accept_encoding} if accept_encoding else {}
+    async with httpx.AsyncClient(timeout=10.0, trust_env=False) as client:
+        upstream = await client.get(url, headers=headers)
+    passed = {k: v for k, v in upstream.headers.items() if k.lower() in _PASSED_HEADERS}
+    return Response(upstream.content, status_code=upstream.status_code, headers={**passed, **SECURITY_HEADERS})
+
+
+async def proxy_websocket(websocket: WebSocket, teach: TeachServer) -> None:
+    """Called after the route's authentication; accepts, then pumps until either side closes."""
+    port = await asyncio.to_thread(lambda: teach.port)
+    offered = [p.strip() for h in websocket.headers.getlist("sec-websocket-protocol") for p in h.split(",")]
+    viser_protocols = [Subprotocol(p) for p in offered if p.startswith("viser-v")]
+    try:
+        upstream = await connect(f"ws://127.0.0.1:{port}/", subprotocols=viser_protocols or None,
+                                 max_size=MAX_SERVER_FRAME, compression=None, open_timeout=10,
+                                 proxy=None)
+    except (OSError, websockets.exceptions.WebSocketException, asyncio.TimeoutError) as exc:
+        log.warning("teach mode: viser did not take the connection: %s", exc)
+        await websocket.close(code=1011, reason="teach mode is not available")
+        return
+    await websocket.accept(subprotocol=upstream.subprotocol)
+
+    async def from_browser() -> None:
+        while True:
+            message: dict[str, Any] = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            frame = message.get("bytes")
+            if frame is None or len(frame) > MAX_CLIENT_FRAME:
+                continue  # viser speaks binary msgpack only
+            kind = client_message_type(frame)
+            if kind is None:
+                continue
+            if kind in REFUSED_CLIENT_MESSAGES:
+                teach.count_refused(kind)
+                continue
+            await upstream.send(frame)
+
+    async def from_viser() -> None:
+        async for frame in upstream:
+            if isinstance(frame, bytes):
+                await websocket.send_bytes(frame)
+            else:
+                await websocket.send_text(frame)
+
+    tasks = [asyncio.create_task(from_browser()), asyncio.create_task(from_viser())]
+    try:
+        done, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        for task in done:
+            if task.exception() is not None and not isinstance(
+                    task.exception(), (websockets.exceptions.ConnectionClosed, RuntimeError)):
+                log.warning("teach mode: proxy side ended: %r", task.exception())
+    finally:
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        await upstream.close()
+        try:
+            await websocket.close()
+        except RuntimeError:
+            pass  # already closed by the browser
