@@ -232,3 +232,38 @@ def test_a_gateway_stall_lets_the_device_hold_and_the_job_says_why(sim):
             await service.runner.wait_final(job, 3)
 
     run_async(main(), 20)
+
+
+def test_plain_reports_skip_the_event_loop_and_everything_else_still_reaches_it(sim):
+    """The link's reader thread takes a plain state report itself (the
+    service's State is emitted there, in order, every report), so the loop
+    does not wake for it; a command still sees the reports it waits for, a
+    job gets every report on the loop."""
+
+    async def main():
+        async with gateway(sim.url) as service:
+            link = service.connection.link
+            loop_thread = __import__("threading").get_ident()
+            threads: set[int] = set()
+            service.control.on_report(lambda r: threads.add(-1),
+                                      off_loop=lambda r: threads.add(__import__("threading").get_ident()))
+            taken = link.off_loop_messages
+            await asyncio.sleep(0.5)
+            assert link.off_loop_messages - taken >= 30, "idle reports are taken on the reader thread"
+            assert threads and loop_thread not in threads
+            states = [m for m in service.seen if m.topic == "state"]
+            times = [s.device_time_us for s in states]
+            assert times == sorted(times) and len(set(times)) == len(times), "every report once, in order"
+            # a command waits for reports: they come to the loop
+            assert (await service.command(api.Hold())).refusal == "no_job"
+            report = await service.control.next_report(1)
+            assert report is not None
+            job = await start_running(service, executed_ms=200)
+            link = service.connection.link
+            delivered = link._delivered
+            await asyncio.sleep(0.3)
+            assert link._delivered - delivered >= 20, "a running job's reports go to the loop"
+            assert (await service.command(api.Cancel())).accepted
+            await service.runner.wait_final(job, 3)
+
+    run_async(main(), 20)

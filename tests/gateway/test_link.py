@@ -89,3 +89,17 @@ def test_keepalive_adds_filler_on_a_noisy_line():
     data = bytes(link.transport.written)
     assert data.endswith(bytes([SYNC]) * MAX_FRAME_BYTES)
     assert link.counters.padding_bytes == MAX_FRAME_BYTES
+
+
+def test_a_poll_that_heartbeats_writes_no_keep_alive_beside_it():
+    """After 100 ms of silence the sender's heartbeat goes out; the
+    keep-alive (for a stalled window only) must not follow it at once."""
+    now = [1000]
+    link = _open_link(now)
+    link._last_tx_ms = now[0]
+    now[0] += 100
+    link._poll_once(now[0])
+    frames = FrameDecoder().feed(bytes(link.transport.written))
+    assert [type(decode_frame(f)) for f in frames] == [HostHeartbeat]
+    assert frames[0].seq == 11, "the sender's own, in the window"
+    assert link.counters.keepalives == 0

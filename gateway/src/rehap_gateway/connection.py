@@ -103,6 +103,10 @@ class ConnectionListener(Protocol):
     def on_disconnected(self, reason: str) -> None: ...
     def on_message(self, message: DeviceMessage, now_ms: int) -> None: ...
     def on_host_stall(self, gap_ms: int) -> None: ...
+    # Optional, both or neither (see ConnectionManager._off_loop): on the
+    # link's reader thread, may this message skip the loop, and take it there.
+    #   def accepts_off_loop(self, message: DeviceMessage) -> bool: ...
+    #   def on_message_off_loop(self, message: DeviceMessage, now_ms: int) -> None: ...
 
 
 @dataclass(slots=True)
@@ -146,6 +150,7 @@ class ConnectionManager:
         self._identified: asyncio.Future | None = None
         self._known_boot_id: int | None = None
         self._last_tick_ms = 0
+        self._off_loop_ok = False  # the session is connected and its listeners have heard so
 
     # ------------------------------------------------------------ public
 
@@ -223,11 +228,12 @@ class ConnectionManager:
         """Opens, identifies and serves one session until it is lost.
         True if the device was identified."""
         self.stats.attempts += 1
+        self._off_loop_ok = False
         self.state = ConnectionState.CONNECTING
         loop = asyncio.get_running_loop()
         self._session_lost = asyncio.Event()
         self._identified = loop.create_future()
-        link = DeviceLink(self._on_message, self._on_link_closed, clock=self._clock)
+        link = DeviceLink(self._on_message, self._on_link_closed, clock=self._clock, off_loop=self._off_loop)
         try:
             await link.open(self.url, baudrate=self.baudrate)
         except LinkError as exc:
@@ -270,6 +276,7 @@ class ConnectionManager:
         # Another host may have changed the rate; ours is the default's.
         link.submit(SetReportRate(report_rate_hz=REPORT_RATE_HZ))
         self._notify("on_connected", identity, new_boot)
+        self._off_loop_ok = self.state is ConnectionState.CONNECTED and not self._session_lost.is_set()
         await self._supervise(link)
         return True
 
@@ -347,6 +354,33 @@ class ConnectionManager:
             self.last_report_ms = now_ms
         self._notify("on_message", message, now_ms)
 
+    def _off_loop(self, message: DeviceMessage, now_ms: int) -> bool:
+        """On the link's reader thread: takes a plain message there when
+        every listener can (``accepts_off_loop`` and ``on_message_off_loop``)
+        — a state report nothing on the loop waits for, a device heartbeat
+        of the known boot — so the loop does not wake for it. Anything
+        else (identify, events, acks and reports a command or a job waits
+        for, a new boot id) goes to :meth:`_on_message` on the loop. The
+        stall check stays on the loop: it measures the loop."""
+        if not self._off_loop_ok or self.state is not ConnectionState.CONNECTED:
+            return False
+        if isinstance(message, DeviceHeartbeat):
+            identity = self.identity
+            if identity is None or message.boot_id != identity.boot_id:
+                return False
+        elif isinstance(message, IdentifyResponse):
+            return False
+        listeners = self._listeners
+        for listener in listeners:
+            accepts = getattr(listener, "accepts_off_loop", None)
+            if accepts is None or getattr(listener, "on_message_off_loop", None) is None or not accepts(message):
+                return False
+        if isinstance(message, StateReport):
+            self.last_report = message
+            self.last_report_ms = now_ms
+        self._notify("on_message_off_loop", message, now_ms)
+        return True
+
     def _on_link_closed(self, reason: str) -> None:
         if self._identified is not None and not self._identified.done():
             self._identified.set_exception(LinkClosed(reason))
@@ -356,6 +390,7 @@ class ConnectionManager:
     def _lose(self, reason: str) -> None:
         lost = self._session_lost
         was_connected = self.state is ConnectionState.CONNECTED
+        self._off_loop_ok = False
         if lost is not None and lost.is_set():
             return
         if lost is not None:

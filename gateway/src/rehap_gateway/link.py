@@ -2,12 +2,13 @@
 host's reliable sender, glued to an asyncio loop.
 
 :class:`SerialTransport` opens any pyserial URL (``/dev/serial/by-id/…``,
-``/dev/ttyACM0``, a pty path, ``socket://127.0.0.1:PORT``). A port with a
-file descriptor (tty, pty, socket) is read by the event loop itself
-(``add_reader``: one wake-up per chunk, no thread hand-off, which is most
-of what a 100 Hz report stream costs); one without (``loop://``, ``spy://``)
-by a reader thread that hands each chunk to the loop. Writes are made from
-the loop (they are a few dozen bytes at a time). It refuses to
+``/dev/ttyACM0``, a pty path, ``socket://127.0.0.1:PORT``). The device link reads it on a reader thread
+of its own (``threaded``: blocked in poll(2), one wake-up per chunk, no
+event-loop turn); other users get ``on_data`` on the loop (``add_reader``
+for a port with a file descriptor, a polling thread for ``loop://``,
+``spy://``). Writes are a few dozen bytes at a time, made where the
+bytes come from (the loop, or the reader thread for what an
+acknowledgement releases), under the link's lock. It refuses to
 open a port at **1200 baud**: on an Arduino Due, opening the native port at
 1200 baud and closing it erases the flash (the bootloader's "1200 bps
 touch"), and nothing in this gateway has a reason to do it.
@@ -15,9 +16,12 @@ touch"), and nothing in this gateway has a reason to do it.
 :class:`DeviceLink` puts the protocol package on top (device/PROTOCOL.md):
 bytes read → :class:`FrameDecoder` → every good frame to
 :meth:`HostSender.on_frame` (every device frame also acknowledges) and its
-message to the listener; commands go through :meth:`DeviceLink.submit`
-into the sender's window; a timer task calls :meth:`HostSender.poll` at its
-next deadline (retransmission, host heartbeat). Time is the loop's
+message either to ``off_loop`` on the reader thread (plain state reports
+and heartbeats: recorded and published there) or to the listener on the
+loop (everything else, in order); commands go through
+:meth:`DeviceLink.submit` into the sender's window; a timer task calls
+:meth:`HostSender.poll` at its next deadline (retransmission, host
+heartbeat). Time is the loop's
 monotonic clock in milliseconds. Opening a session (identify) and deciding
 what to do with what the device says belong to ``connection.py``.
 """
@@ -26,6 +30,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
+import select
 import threading
 import time
 from dataclasses import dataclass
@@ -77,38 +83,50 @@ class LinkClosed(LinkError):
 
 
 class SerialTransport:
-    """A pyserial port with a reader thread. ``on_data(bytes)`` and
-    ``on_closed(reason)`` are called in the event loop's thread;
-    ``on_closed`` exactly once, whoever closes."""
+    """A pyserial port. ``on_closed(reason)`` is called in the event loop's
+    thread, exactly once, whoever closes. ``on_data(bytes)`` is called in
+    the event loop's thread too, unless ``threaded``: then a reader thread
+    of the transport's own blocks on the port and calls ``on_data`` itself,
+    in that thread, with everything there is (see :class:`DeviceLink`: the
+    loop then wakes only for what needs it)."""
 
     def __init__(self, port: serial.SerialBase, loop: asyncio.AbstractEventLoop,
-                 on_data: Callable[[bytes], None], on_closed: Callable[[str], None]) -> None:
+                 on_data: Callable[[bytes], None], on_closed: Callable[[str], None], *,
+                 threaded: bool = False) -> None:
         self._port = port
         self._loop = loop
         self._on_data = on_data
         self._on_closed = on_closed
         self._closing = threading.Event()
+        self._close_lock = threading.Lock()  # who closes: close() or the reader thread, once
         self._closed_reported = False
         self.url = port.portstr
         self.bytes_read = 0
         self.bytes_written = 0
+        self.threaded = threaded
         self._thread: threading.Thread | None = None
+        self._stop_pipe: tuple[int, int] | None = None
         try:
             self._fd: int | None = port.fileno()  # pty, tty and socket:// have one
         except Exception:  # noqa: BLE001 - loop://, spy:// and the like
             self._fd = None
-        if self._fd is not None:
+        if self._fd is not None and not threaded:
             loop.add_reader(self._fd, self._on_readable)
+            return
+        if self._fd is not None:
+            self._stop_pipe = os.pipe()  # close() writes to it: the blocked reader wakes and leaves
+            target = self._read_fd_loop
         else:
-            self._thread = threading.Thread(target=self._read_loop, name=f"rehap-link-reader {self.url}", daemon=True)
-            self._thread.start()
+            target = self._read_loop
+        self._thread = threading.Thread(target=target, name=f"rehap-link-reader {self.url}", daemon=True)
+        self._thread.start()
 
     @classmethod
     async def open(cls, url: str, on_data: Callable[[bytes], None], on_closed: Callable[[str], None], *,
-                   baudrate: int = DEFAULT_BAUDRATE) -> "SerialTransport":
+                   baudrate: int = DEFAULT_BAUDRATE, threaded: bool = False) -> "SerialTransport":
         """Opens ``url`` (off the loop: opening may block) or raises LinkError."""
         port = await asyncio.get_running_loop().run_in_executor(None, open_port, url, baudrate)
-        return cls(port, asyncio.get_running_loop(), on_data, on_closed)
+        return cls(port, asyncio.get_running_loop(), on_data, on_closed, threaded=threaded)
 
     @property
     def is_open(self) -> bool:
@@ -128,14 +146,39 @@ class SerialTransport:
     def close(self) -> None:
         """Closes at once for the loop; the port itself is closed on a
         helper thread (pyserial's socket close sleeps 0.3 s)."""
-        if self._closing.is_set():
-            return
-        self._closing.set()
+        with self._close_lock:
+            if self._closing.is_set():
+                return
+            self._closing.set()
         self._stop_reading()
         self._report_closed("closed by the gateway")
-        threading.Thread(target=_close_quietly, args=(self._port,), name="rehap-link-close", daemon=True).start()
+        threading.Thread(target=self._close_port, name="rehap-link-close", daemon=True).start()
+
+    def _close_port(self) -> None:
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(1.0)  # it leaves at once: the stop pipe woke it
+        _close_quietly(self._port)
+        self._close_pipe()
+
+    def _close_pipe(self) -> None:
+        with self._close_lock:
+            pipe, self._stop_pipe = self._stop_pipe, None
+        for pipe_fd in pipe or ():
+            try:
+                os.close(pipe_fd)
+            except OSError:
+                pass
 
     def _stop_reading(self) -> None:
+        if self._thread is not None:
+            with self._close_lock:
+                if self._stop_pipe is not None:
+                    try:
+                        os.write(self._stop_pipe[1], b"x")
+                    except OSError:
+                        pass
+            return
         if self._fd is None:
             return
         fd, self._fd = self._fd, None
@@ -187,6 +230,50 @@ class SerialTransport:
         except RuntimeError:  # the loop is closed: nobody to tell
             pass
 
+    def _read_fd_loop(self) -> None:
+        """The reader thread of a ``threaded`` port with a file descriptor:
+        blocks in poll(2) until the port (or close()) has something, then
+        reads everything there is and hands it on, here."""
+        port, fd = self._port, self._fd
+        assert fd is not None and self._stop_pipe is not None
+        stop_r = self._stop_pipe[0]
+        sock = getattr(port, "_socket", None) if isinstance(port, _SOCKET_SERIAL) else None
+        poller = select.poll()
+        poller.register(fd, select.POLLIN | select.POLLPRI)
+        poller.register(stop_r, select.POLLIN)
+        reason = ""
+        try:
+            while not self._closing.is_set():
+                try:
+                    poller.poll()
+                    if self._closing.is_set():
+                        return
+                    data = sock.recv(_READ_CHUNK) if sock is not None else os.read(fd, _READ_CHUNK)
+                except (BlockingIOError, InterruptedError):
+                    continue
+                except (OSError, ValueError, AttributeError) as exc:
+                    reason = f"read failed: {exc}"
+                    return
+                if not data:
+                    reason = ("read failed: socket disconnected" if sock is not None else
+                              "read failed: device reports readiness to read but returned no data "
+                              "(device disconnected or multiple access on port?)")
+                    return
+                self.bytes_read += len(data)
+                try:
+                    self._on_data(data)
+                except Exception:  # noqa: BLE001 - a bug downstream must not stop the reading
+                    log.exception("link reader: handling %d bytes failed", len(data))
+        finally:
+            if reason:
+                with self._close_lock:
+                    mine = not self._closing.is_set()
+                    self._closing.set()
+                if mine:
+                    self._report_closed(reason)
+                    _close_quietly(port)
+                    self._close_pipe()
+
     def _read_loop(self) -> None:
         """The reader thread, for a port without a file descriptor: polls."""
         port = self._port
@@ -205,6 +292,12 @@ class SerialTransport:
                 return
             if data:
                 self.bytes_read += len(data)
+                if self.threaded:
+                    try:
+                        self._on_data(bytes(data))
+                    except Exception:  # noqa: BLE001
+                        log.exception("link reader: handling %d bytes failed", len(data))
+                    continue
                 try:
                     self._loop.call_soon_threadsafe(self._on_data, bytes(data))
                 except RuntimeError:
@@ -251,21 +344,37 @@ class DeviceLinkCounters:
 
 class DeviceLink:
     """One open port speaking the protocol. ``on_message(message, now_ms)``
-    gets every decoded device message (after the sender has seen its
-    frame, so acknowledgements are already counted); ``on_closed(reason)``
-    once when the port goes away."""
+    gets every decoded device message in the event loop's thread (after the
+    sender has seen its frame, so acknowledgements are already counted);
+    ``on_closed(reason)`` once when the port goes away.
+
+    The port is read by the transport's reader thread, which decodes the
+    frames and does the sender's bookkeeping there (under :attr:`lock`,
+    which every use of the sender takes). Each message is then offered to
+    ``off_loop(message, now_ms)``, on the reader thread: it returns True if
+    it took the message there (a plain state report: record and publish;
+    a device heartbeat of the known boot), False to have it delivered to
+    ``on_message`` on the loop. Messages keep their order: once one waits
+    for the loop, the ones after it go the same way. So the event loop
+    wakes for what needs it (acks a command waits for, events, a job's
+    reports, timers), not for every report."""
 
     def __init__(self, on_message: Callable[[DeviceMessage, int], None], on_closed: Callable[[str], None], *,
-                 clock: Callable[[], int] = monotonic_ms) -> None:
+                 clock: Callable[[], int] = monotonic_ms,
+                 off_loop: Callable[[DeviceMessage, int], bool] | None = None) -> None:
         self._on_message = on_message
         self._on_closed = on_closed
+        self._off_loop = off_loop
         self._clock = clock
         self.decoder = FrameDecoder()
         self.sender = HostSender()
+        self.lock = threading.RLock()  # the sender, the writes and the poll loop's bookkeeping
         self.counters = DeviceLinkCounters()
         self.transport: SerialTransport | None = None
         self._timer: asyncio.Task | None = None
         self._wake = asyncio.Event()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._loop_thread: int | None = None
         self.last_rx_ms: int | None = None  # last good device frame
         self.opened_ms = clock()
         self._last_tx_ms = self.opened_ms
@@ -274,11 +383,20 @@ class DeviceLink:
         self._host_errors = 0
         self._closed = False
         self._poll_at_ms: int | None = None  # when the poll loop wakes next by itself (None: it is not asleep)
+        self._posted = 0  # messages handed to the loop (written by the reader thread only)
+        self._delivered = 0  # and delivered there (written by the loop only)
+        self.off_loop_messages = 0  # taken by off_loop on the reader thread
 
     async def open(self, url: str, *, baudrate: int = DEFAULT_BAUDRATE) -> None:
-        self.transport = await SerialTransport.open(url, self._on_data, self._transport_closed, baudrate=baudrate)
+        self._bind_loop()
+        self.transport = await SerialTransport.open(url, self._on_data, self._transport_closed, baudrate=baudrate,
+                                                    threaded=True)
         self.opened_ms = self._clock()
         self._timer = asyncio.get_running_loop().create_task(self._poll_loop(), name=f"rehap-link-timer {url}")
+
+    def _bind_loop(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._loop_thread = threading.get_ident()
 
     @property
     def is_open(self) -> bool:
@@ -287,17 +405,19 @@ class DeviceLink:
     def start_session(self) -> None:
         """Random first seq, a sync byte and identify_request alone (§5.3).
         Whatever was in flight is forgotten and never resent."""
-        dropped = self.sender.start_session(self._clock())
+        with self.lock:
+            dropped = self.sender.start_session(self._clock())
+            self._flush()
         if dropped:
             log.warning("new session: %d unacknowledged command(s) dropped, not resent", len(dropped))
-        self._flush()
 
     def submit(self, message: HostMessage) -> int:
         """Queues a command; returns its ticket (see :meth:`acknowledged`)."""
         if not self.is_open:
             raise LinkClosed("the link is closed")
-        ticket = self.sender.submit(message, self._clock())
-        self._flush()
+        with self.lock:
+            ticket = self.sender.submit(message, self._clock())
+            self._flush()
         return ticket
 
     def acknowledged(self, ticket: int) -> bool:
@@ -312,10 +432,11 @@ class DeviceLink:
     # ------------------------------------------------------------ inside
 
     def _flush(self, *, wake: bool = True) -> None:
-        """Writes what the sender has; wakes the poll loop (``wake``), or,
-        for a received frame, only if the sender's next deadline is now
-        earlier than the loop's own wake-up: acknowledgements only ever
-        postpone work, and a wake-up per report costs a loop turn each."""
+        """Writes what the sender has (under :attr:`lock`); wakes the poll
+        loop (``wake``), or, for a received frame, only if the sender's next
+        deadline is now earlier than the loop's own wake-up: acknowledgements
+        only ever postpone work, and a wake-up per report costs a loop turn
+        each."""
         data = self.sender.data_to_send()
         if data and self.transport is not None:
             self._last_tx_ms = self._clock()
@@ -325,37 +446,83 @@ class DeviceLink:
             deadline = self.sender.next_deadline_ms()
             wake = at is None or (deadline is not None and deadline < at)
         if wake:
-            self._wake.set()
+            if self._on_loop_thread():
+                self._wake.set()
+            elif self._loop is not None:
+                try:
+                    self._loop.call_soon_threadsafe(self._wake.set)
+                except RuntimeError:  # the loop is closed
+                    pass
+
+    def _on_loop_thread(self) -> bool:
+        return self._loop_thread is None or threading.get_ident() == self._loop_thread
 
     def _on_data(self, data: bytes) -> None:
+        """Bytes read off the port: on the reader thread (or, in tests and
+        the benchmark, on the loop's)."""
         if self._closed:
             return
         now = self._clock()
-        frames = self.decoder.feed(data)
-        if self.decoder.counters.errors != self._host_errors:
-            self._host_errors = self.decoder.counters.errors
-            self._noisy_until_ms = now + NOISY_HOLD_MS
-        for frame in frames:
-            self.last_rx_ms = now
-            self.sender.on_frame(frame, now)
+        on_loop = self._on_loop_thread()
+        to_loop: list[tuple[DeviceMessage, int]] = []
+        with self.lock:
+            frames = self.decoder.feed(data)
+            if self.decoder.counters.errors != self._host_errors:
+                self._host_errors = self.decoder.counters.errors
+                self._noisy_until_ms = now + NOISY_HOLD_MS
+            messages: list[DeviceMessage] = []
+            for frame in frames:
+                self.last_rx_ms = now
+                self.sender.on_frame(frame, now)
+                try:
+                    message = decode_frame(frame)
+                except DecodeError:
+                    self.counters.undecodable += 1
+                    continue
+                if not isinstance(message, DeviceMessage):
+                    self.counters.undecodable += 1
+                    continue
+                self.counters.messages += 1
+                if isinstance(message, StateReport):
+                    if self._device_bad_frames is not None and message.bad_frames != self._device_bad_frames:
+                        self._noisy_until_ms = now + NOISY_HOLD_MS
+                    self._device_bad_frames = message.bad_frames
+                messages.append(message)
+            self._flush(wake=False)
+        off_loop = self._off_loop
+        for message in messages:
+            if off_loop is not None and not to_loop and self._posted == self._delivered:
+                try:
+                    if off_loop(message, now):
+                        self.off_loop_messages += 1
+                        continue
+                except Exception:  # noqa: BLE001 - a listener's bug must not kill the link
+                    log.exception("device message listener failed on %s (reader thread)", message.NAME)
+                    continue
+            if on_loop:
+                self._deliver_one(message, now)
+            else:
+                to_loop.append((message, now))
+        if to_loop and self._loop is not None:
+            self._posted += len(to_loop)
             try:
-                message = decode_frame(frame)
-            except DecodeError:
-                self.counters.undecodable += 1
-                continue
-            if not isinstance(message, DeviceMessage):
-                self.counters.undecodable += 1
-                continue
-            self.counters.messages += 1
-            if isinstance(message, StateReport):
-                if self._device_bad_frames is not None and message.bad_frames != self._device_bad_frames:
-                    self._noisy_until_ms = now + NOISY_HOLD_MS
-                self._device_bad_frames = message.bad_frames
+                self._loop.call_soon_threadsafe(self._deliver, to_loop)
+            except RuntimeError:  # the loop is closed: nobody to tell
+                pass
+
+    def _deliver(self, batch: list[tuple[DeviceMessage, int]]) -> None:
+        for message, now in batch:
             try:
-                self._on_message(message, now)
-            except Exception:  # noqa: BLE001 - a listener's bug must not kill the link
-                log.exception("device message listener failed on %s", message.NAME)
-        self._flush(wake=False)
+                if not self._closed:
+                    self._deliver_one(message, now)
+            finally:
+                self._delivered += 1
+
+    def _deliver_one(self, message: DeviceMessage, now: int) -> None:
+        try:
+            self._on_message(message, now)
+        except Exception:  # noqa: BLE001 - a listener's bug must not kill the link
+            log.exception("device message listener failed on %s", message.NAME)
 
     def _transport_closed(self, reason: str) -> None:
         if self._closed:
@@ -367,17 +534,18 @@ class DeviceLink:
 
     async def _poll_loop(self) -> None:
         while not self._closed:
-            deadline = self.sender.next_deadline_ms()
-            now = self._clock()
-            sender = self.sender
-            if deadline is not None and sender.is_open and (sender.pending or sender.window_full):
-                # The sender cannot heartbeat now (see _keep_alive): wake for
-                # the keep-alive. Otherwise its own heartbeat deadline comes
-                # first and a keep-alive before it would only double the writes.
-                deadline = min(deadline, self._last_tx_ms + KEEPALIVE_MS)
-            delay_s = _IDLE_POLL_S if deadline is None else max(0.0, min(_MAX_POLL_S, (deadline - now) / 1000))
-            self._wake.clear()
-            self._poll_at_ms = now + int(delay_s * 1000)
+            with self.lock:
+                sender = self.sender
+                deadline = sender.next_deadline_ms()
+                now = self._clock()
+                if deadline is not None and sender.is_open and (sender.pending or sender.window_full):
+                    # The sender cannot heartbeat now (see _keep_alive): wake for
+                    # the keep-alive. Otherwise its own heartbeat deadline comes
+                    # first and a keep-alive before it would only double the writes.
+                    deadline = min(deadline, self._last_tx_ms + KEEPALIVE_MS)
+                delay_s = _IDLE_POLL_S if deadline is None else max(0.0, min(_MAX_POLL_S, (deadline - now) / 1000))
+                self._wake.clear()
+                self._poll_at_ms = now + int(delay_s * 1000)
             try:
                 async with asyncio.timeout(delay_s):
                     await self._wake.wait()
@@ -386,10 +554,17 @@ class DeviceLink:
             self._poll_at_ms = None
             if self._closed:
                 return
-            now = self._clock()
+            self._poll_once(self._clock())
+
+    def _poll_once(self, now: int) -> None:
+        """The poll loop's work at a wake-up: retransmissions, the sender's
+        heartbeat, and the keep-alive only if neither was written."""
+        with self.lock:
             self.sender.poll(now)
+            # What poll wrote (a heartbeat, a resend) counts before the
+            # keep-alive looks at the silence: never both at once.
+            self._flush(wake=False)
             self._keep_alive(now)
-            self._flush()
             self._wake.clear()
 
     def _keep_alive(self, now: int) -> None:

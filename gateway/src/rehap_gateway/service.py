@@ -88,7 +88,7 @@ class GatewayService:
         self._job_states: dict[str, str] = {}
         self._time_base_us = 0
         self._last_raw_time_us: int | None = None
-        self.control.on_report(self._on_report)
+        self.control.on_report(self._on_report, off_loop=self._emit_state, off_loop_gate=self._same_device_state)
         self.control.on_event(self._on_device_event)
         self.control.on_link(self._on_link)
 
@@ -213,6 +213,15 @@ class GatewayService:
                 device_time_us=self._device_time(report.device_time_us), job_id=self._job_id,
                 message=f"device {state.name.lower()}",
             ))
+        self._emit_state(report)
+
+    def _same_device_state(self, report: StateReport) -> bool:
+        """On the link's reader thread: no state change to announce, so the
+        report's State can be emitted there (:meth:`_emit_state`)."""
+        current = self._device_state
+        return current is not None and report.state == current
+
+    def _emit_state(self, report: StateReport) -> None:
         self._emit(api.State.from_report(report, device_id=self.device_id,
                                          device_time_us=self._device_time(report.device_time_us), job_id=self._job_id))
 

@@ -28,6 +28,7 @@ import asyncio
 import inspect
 import json
 import logging
+import threading
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any, AsyncIterator, Callable, Protocol
@@ -36,6 +37,7 @@ from urllib.parse import parse_qsl
 import zenoh
 from pydantic import ValidationError
 
+from ..jobs.model import CommandRefused
 from ..recording import Recorder
 from .keys import DeviceKeys
 from .models import (
@@ -67,10 +69,12 @@ class _Counter:
     def __init__(self, device_id: str) -> None:
         self.device_id = device_id
         self.last_seq = 0
+        self._lock = threading.Lock()
 
     def record(self, message: Any) -> tuple[Any, bytes]:
-        self.last_seq += 1
-        message.seq, message.device_id = self.last_seq, self.device_id
+        with self._lock:
+            self.last_seq += 1
+            message.seq, message.device_id = self.last_seq, self.device_id
         return message, message.model_dump_json().encode()
 
 
@@ -96,6 +100,7 @@ class GatewayServer:
         self._unsubscribe: Any = None
         self._publishers: dict[str, zenoh.Publisher] = {}
         self.published = 0
+        self._published_lock = threading.Lock()  # publish runs on the loop and on the link's reader thread
         self.closed = False
 
     # ------------------------------------------------------------------ lifecycle
@@ -150,7 +155,9 @@ class GatewayServer:
     # ------------------------------------------------------------------ publishing
 
     def publish(self, message: Any) -> None:
-        """The service's listener: record, then put on the message's topic."""
+        """The service's listener: record, then put on the message's topic.
+        Thread-safe (the recorder locks, Zenoh's put is thread-safe): state
+        comes from the link's reader thread, the rest from the loop."""
         if self.closed:
             return
         topic = getattr(message, "topic", None)
@@ -160,7 +167,8 @@ class GatewayServer:
             return
         _, payload = self._stamp.record(message)
         publisher.put(payload)
-        self.published += 1
+        with self._published_lock:
+            self.published += 1
 
     # ------------------------------------------------------------------ cmd
 
@@ -180,9 +188,25 @@ class GatewayServer:
         except RuntimeError:
             self._reply(query, CommandReply.refuse(request, "internal_error", "the gateway is shutting down"))
 
+    async def _dispatch(self, request: Any) -> CommandReply:
+        """``job_status`` is answered here; a hold / resume / cancel naming a
+        job that is not the one running is refused here, in the same step of
+        the loop as the service's own checks; the rest goes to the service."""
+        runner = getattr(self.service, "runner", None)
+        if request.command == "job_status":
+            return _job_status(request, runner)
+        commands = getattr(self.service, "commands", None)
+        if request.command in _NAMES_A_JOB and request.job_id is not None and commands is not None:
+            try:
+                commands.require_job_id(request.job_id)
+            except CommandRefused as refused:
+                current = runner.job.job_id if runner is not None and runner.active else None
+                return CommandReply.refuse(request, refused.code, refused.reason, job_id=current)  # type: ignore[arg-type]
+        return await self.service.command(request)
+
     async def _run_command(self, query: zenoh.Query, request: Any) -> None:
         try:
-            reply = await asyncio.wait_for(self.service.command(request), self.command_timeout_s)
+            reply = await asyncio.wait_for(self._dispatch(request), self.command_timeout_s)
             if not isinstance(reply, CommandReply):
                 reply = CommandReply.model_validate(reply)
         except asyncio.TimeoutError:
@@ -198,6 +222,8 @@ class GatewayServer:
         # The reply travels with the query's QoS (reliable, block): send it
         # off the device loop so a congested requester cannot stall it.
         asyncio.get_running_loop().run_in_executor(None, self._reply, query, reply)
+        if request.command == "job_status":
+            return  # a read: not recorded
         self.publish(
             CommandEvent(
                 command=request.command, status=reply.status, refusal=reply.refusal, reason=reply.reason,
@@ -246,6 +272,22 @@ class GatewayServer:
         marker = '"records":[]'
         assert marker in text
         return text.replace(marker, '"records":[' + ",".join(page.payloads) + "]", 1).encode()
+
+
+_NAMES_A_JOB = frozenset({"hold", "resume", "cancel"})
+
+
+def _job_status(request: Any, runner: Any) -> CommandReply:
+    if runner is None:
+        return CommandReply.refuse(request, "internal_error", "this gateway runs no jobs")
+    active = runner.job if runner.active else None
+    known = None
+    if request.job_id is not None:
+        for job in runner.history:
+            if job.job_id == request.job_id:
+                known = {"job_id": job.job_id, "state": job.state.value, "reason": job.reason}
+    return CommandReply.accept(request, job_id=active.job_id if active else None,
+                               detail={"job": known, "running": active.job_id if active else None})
 
 
 def _history_query(query: zenoh.Query) -> HistoryQuery:

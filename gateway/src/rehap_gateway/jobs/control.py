@@ -55,6 +55,8 @@ class DeviceControl:
         self._rejections_seen = 0
         self._waiters: list[asyncio.Future] = []
         self._report_listeners: list[Callable[[StateReport], None]] = []
+        # per report listener: (gate, handler) for the link's reader thread, or None (loop only)
+        self._report_off_loop: list[tuple[Callable[[StateReport], bool], Callable[[StateReport], None]] | None] = []
         self._event_listeners: list[Callable[[Event], None]] = []
         self._link_listeners: list[Callable[[str, object], None]] = []
         self._next_segment_id = 1
@@ -64,8 +66,17 @@ class DeviceControl:
 
     # listeners ---------------------------------------------------------
 
-    def on_report(self, fn: Callable[[StateReport], None]) -> None:
+    def on_report(self, fn: Callable[[StateReport], None], *,
+                  off_loop: Callable[[StateReport], None] | None = None,
+                  off_loop_gate: Callable[[StateReport], bool] | None = None) -> None:
+        """``fn(report)`` on the event loop for every report. A listener with
+        ``off_loop`` lets reports skip the loop: for a report that
+        ``off_loop_gate`` (default: always) passes — called on the link's
+        reader thread, it must only look — ``off_loop(report)`` runs there
+        instead of ``fn``. One listener without it keeps every report on
+        the loop (so does a command waiting for a report)."""
         self._report_listeners.append(fn)
+        self._report_off_loop.append(None if off_loop is None else (off_loop_gate or (lambda report: True), off_loop))
 
     def on_event(self, fn: Callable[[Event], None]) -> None:
         self._event_listeners.append(fn)
@@ -118,6 +129,26 @@ class DeviceControl:
                 log.info("%s", describe_rejection(message))
             for fn in list(self._event_listeners):
                 fn(message)
+
+    def accepts_off_loop(self, message: DeviceMessage) -> bool:
+        """On the reader thread: may ``message`` skip the loop? Reports,
+        when nothing waits for one and every report listener agrees; never
+        events; heartbeats and acks (nothing here uses them)."""
+        if isinstance(message, StateReport):
+            if self._waiters or self.report is None:
+                return False
+            for entry in self._report_off_loop:
+                if entry is None or not entry[0](message):
+                    return False
+            return True
+        return not isinstance(message, Event)
+
+    def on_message_off_loop(self, message: DeviceMessage, now_ms: int) -> None:
+        if isinstance(message, StateReport):
+            self.report = message
+            for entry in list(self._report_off_loop):
+                if entry is not None:
+                    entry[1](message)
 
     # commands ----------------------------------------------------------
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import logging
+import secrets
 from collections import deque
 from typing import Callable
 
@@ -55,13 +56,23 @@ from .checks import POSITION_UNKNOWN_HINT, check_segments, describe_rejection
 from .control import DeviceControl
 from .model import CommandRefused, Job, JobRequest, JobState
 
-__all__ = ["JobRunner", "MAX_UNACKED_SEGMENTS", "PROGRESS_PERIOD_MS"]
+__all__ = ["JobRunner", "MAX_UNACKED_SEGMENTS", "PROGRESS_PERIOD_MS", "new_instance_id"]
 
 log = logging.getLogger(__name__)
 
 MAX_UNACKED_SEGMENTS = 4  # of the 8-frame window: a stop never waits behind segments
 CREDIT_RESERVE = 1  # one queue slot kept free: a rounding of ours never costs a queue_full
 PROGRESS_PERIOD_MS = 100  # job progress is published at most this often (and at every transition)
+
+
+def new_instance_id() -> str:
+    """A random name for one runner (one gateway process): its job ids are
+    ``job-<instance>-<n>``, so they never repeat after a restart."""
+    return secrets.token_hex(6)
+
+
+def _ignore(report: StateReport) -> None:
+    pass
 
 
 class JobRunner:
@@ -75,12 +86,13 @@ class JobRunner:
         self.history: deque[Job] = deque(maxlen=20)
         self._on_job = on_job or (lambda job, transition: None)
         self._ids = itertools.count(1)
+        self.instance_id = new_instance_id()  # job ids: job-<instance>-<n>, unique across restarts
         self._task: asyncio.Task | None = None
         self._last_progress_ms = 0
         self._host_stall = False
         self._resistance_seen = False
         self._stale_motion = False
-        control.on_report(self._on_report)
+        control.on_report(self._on_report, off_loop=_ignore, off_loop_gate=self._idle_for)
         control.on_event(self._on_event)
         control.on_link(self._on_link)
 
@@ -108,9 +120,10 @@ class JobRunner:
             raise CommandRefused("position_unknown", f"cannot start a job: {POSITION_UNKNOWN_HINT}")
         if state not in (DeviceState.LOCKED, DeviceState.IDLE):
             raise CommandRefused("device_busy", f"the device is {state.name}: cancel what it is doing first")
+        job_id = self._job_id_for(request)
         start = Pose(report.femur_position_deg, report.tibia_position_deg)
         compiled = self._compile(request, start)
-        job = Job(f"job-{next(self._ids)}", request, compiled)
+        job = Job(job_id, request, compiled)
         self.job = job
         control.owner = "job"
         self.history.append(job)
@@ -118,6 +131,16 @@ class JobRunner:
         self._publish(job, True)
         self._task = asyncio.get_running_loop().create_task(self._run(job), name=job.job_id)
         return job
+
+    def _job_id_for(self, request: JobRequest) -> str:
+        """The caller's job id (``run_id``) if it gave one — it must be
+        globally unique, and one this runner has used is refused — else
+        ``job-<instance>-<n>``."""
+        if request.run_id:
+            if any(j.job_id == request.run_id for j in self.history):
+                raise CommandRefused("wrong_state", f"job id {request.run_id!r} was already used: job ids are never reused")
+            return request.run_id
+        return f"job-{self.instance_id}-{next(self._ids)}"
 
     def _compile(self, request: JobRequest, start: Pose) -> CompiledRoutine:
         try:
@@ -234,6 +257,15 @@ class JobRunner:
         if now - self._last_progress_ms >= PROGRESS_PERIOD_MS:
             self._last_progress_ms = now
             self._publish(job, False)
+
+    def _idle_for(self, report: StateReport) -> bool:
+        """On the link's reader thread: True if :meth:`_on_report` would do
+        nothing with ``report`` (no stale motion to cancel, no job streaming
+        or following the device), so it may skip the loop."""
+        if self._stale_motion:
+            return False
+        job = self.job
+        return job is None or job.state.final or job.first_segment_id == 0
 
     def _hold_reason(self, job: Job) -> str:
         if job.cancel_requested:
