@@ -14,8 +14,7 @@ await build({
   format: "esm",
   target: ["es2020"],
   minify: true,
-  sourcemap: "linked",
-  legalComments: "linked",
+  legalComments: "eof",
   logLevel: "warning",
 });
 console.log(`console: bundled into ${path.relative(process.cwd(), out)}`);

@@ -8,13 +8,13 @@ recorder, live push) starts with the app's lifespan and stops with it.
 from __future__ import annotations
 
 import asyncio
+import os
 from contextlib import asynccontextmanager
 from importlib import resources
-from typing import AsyncIterator
+from typing import Any, AsyncIterator
 
 from fastapi import FastAPI
 from fastapi.responses import HTMLResponse
-from fastapi.staticfiles import StaticFiles
 
 from rehap_gateway.api.zenoh_config import ZenohSettings
 
@@ -79,18 +79,40 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
         app.include_router(module.router)
     app.include_router(live_router)
     app.include_router(teach_router.router)
-    # The therapist console: one page (static/index.html) and its bundle (static/console/, built by
-    # `make console` from webapp/console/). The page and bundle hold no data: everything they show
-    # comes from the API behind the login, so they are public like the sign-in form they show.
-    static = resources.files("rehap_webapp") / "static"
-    index = (static / "index.html").read_text("utf-8")
-    bundle = static / "console"
-    app.mount("/console", StaticFiles(directory=str(bundle), check_dir=False), name="console")
+    # The therapist console: one page, static/index.html with its bundle (static/console/, built by
+    # `make console` from webapp/console/) inlined, so that the public surface stays this one page.
+    # It holds no data: everything it shows comes from the API behind the login.
+    console = _ConsolePage(resources.files("rehap_webapp") / "static")
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def home() -> HTMLResponse:
-        if not (bundle / "console.js").is_file():
+        page = console.html()
+        if page is None:
             return HTMLResponse(NOT_BUILT, status_code=503)
-        return HTMLResponse(index, headers={"Cache-Control": "no-cache"})
+        return HTMLResponse(page, headers={"Cache-Control": "no-cache"})
 
     return app
+
+
+class _ConsolePage:
+    """index.html with the bundle's CSS and JS inlined; rebuilt when the bundle changes."""
+
+    def __init__(self, static: Any) -> None:
+        self.index = static / "index.html"
+        self.js, self.css = static / "console" / "console.js", static / "console" / "console.css"
+        self.key: tuple[float, float] | None = None
+        self.page: str | None = None
+
+    def html(self) -> str | None:
+        try:
+            key = (os.stat(str(self.js)).st_mtime, os.stat(str(self.css)).st_mtime)
+        except OSError:
+            return None
+        if key != self.key:
+            js = self.js.read_text("utf-8").replace("</script", "<\\/script")
+            css = self.css.read_text("utf-8").replace("</style", "<\\/style")
+            page = self.index.read_text("utf-8")
+            self.page = page.replace("<!-- console.css -->", f"<style>{css}</style>").replace(
+                "<!-- console.js -->", f'<script type="module">{js}</script>')
+            self.key = key
+        return self.page

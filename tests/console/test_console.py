@@ -1,0 +1,203 @@
+"""The therapist console in a real browser (Debian's chromium via Playwright)
+against a real stack: rehap-sim + gateway + webapp on 127.0.0.1.
+
+Order matters: the e-stop test is last (the fault it latches stays on the
+session's device), and the screenshots come after the runs so that the
+patient's history has sessions to plot.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+
+from conftest import ROOT, SCREENSHOTS, SIZES, new_page, screenshot, sign_in, wait_for
+
+SHORT = "; small slow moves the simulated plant follows\nt1a1b1\nd1\nt1a0.5b0.5\nd0.5\n"
+LONG = "t1a1b1\nd3\nt1a0.5b0.5\nd6\n"
+PERF_FILE = ROOT / "var" / "console-perf.json"
+
+
+def set_routine(page, text: str) -> None:
+    page.click(".cm-content")
+    page.keyboard.press("Control+a")
+    page.keyboard.press("Delete")
+    page.keyboard.type(text)
+
+
+def new_routine(page, console, name: str, text: str) -> int:
+    page.goto(console.url + "/#/editor")
+    page.wait_for_selector(".cm-content")
+    page.select_option("#patient-select", str(console.patient_id))
+    page.fill("#routine-name", name)
+    set_routine(page, text)
+    page.wait_for_selector("#editor-status:has-text('no errors')")
+    page.click("#save-routine")
+    page.wait_for_url("**/#/editor/*")
+    page.wait_for_selector("#editor-status:has-text('version 1')")
+    return int(page.url.rsplit("/", 1)[1])
+
+
+def start_run(page) -> None:
+    page.select_option("#run-controller", "paper")  # the "rehap" controller is being re-tuned
+    page.fill("#run-sensitivity", "0")
+    page.click("#run-start")
+    page.wait_for_selector("#run-state[data-state]")
+
+
+def wait_idle(console) -> None:
+    assert wait_for(console.device_ready, 20), f"the device is not idle: {console.device()}"
+
+
+def test_sign_in_is_refused_with_a_wrong_password_then_works(browser, console) -> None:
+    page = new_page(browser, console, role=None)
+    page.goto(console.url + "/")
+    page.fill("#username", "therapist")
+    page.fill("#password", "wrong-password")
+    page.click("#signin-button")
+    page.wait_for_selector(".form-error:has-text('wrong user name or password')")
+    screenshot(page, "signin-desktop")
+    sign_in(page, console)
+    assert page.url.endswith("#/editor") and page.is_visible("#estop")
+    page.context.close()
+
+
+def test_language_is_a_preference_of_the_user(page, console) -> None:
+    page.select_option("#language-select", "es")
+    page.wait_for_selector(".topbar nav a:has-text('Pacientes')")
+    assert page.is_visible("#estop:has-text('PARO')")
+    other = new_page(page.context.browser, console)  # a new sign-in reads it back from the server
+    other.wait_for_selector(".topbar nav a:has-text('Pacientes')")
+    assert other.evaluate("document.documentElement.lang") == "es"
+    other.select_option("#language-select", "en")
+    other.wait_for_selector(".topbar nav a:has-text('Patients')")
+    other.context.close()
+
+
+def test_an_error_is_marked_as_you_type_then_the_fixed_routine_runs_to_100_percent(page, console) -> None:
+    page.goto(console.url + "/#/editor")
+    page.wait_for_selector(".cm-content")
+    page.select_option("#patient-select", str(console.patient_id))
+    page.fill("#routine-name", f"knee {time.time():.0f}")
+    set_routine(page, "t1a1b1\nx5\nd1\n")
+    page.wait_for_selector(".cm-lintRange-error")
+    page.wait_for_selector("#editor-status:has-text('1 error(s)')")
+    assert page.locator(".cm-lint-marker-error").count() == 1  # in the gutter of line 2
+    page.hover(".cm-lintRange-error >> nth=0")
+    page.wait_for_selector(".cm-tooltip-lint:has-text('unknown command')")
+    screenshot(page, "editor-errors-desktop")
+    set_routine(page, SHORT)
+    page.wait_for_selector("#editor-status:has-text('no errors')")
+    assert page.locator(".cm-lintRange-error").count() == 0
+    assert "3.5 s" in page.inner_text("#routine-duration")
+    page.click("#save-routine")
+    page.wait_for_url("**/#/editor/*")
+    page.wait_for_selector("#editor-status:has-text('version 1')")
+    page.select_option("#patient-select", str(console.patient_id))
+
+    wait_idle(console)
+    page.evaluate("window.__rehapPerf.reset()")
+    start_run(page)
+    page.wait_for_selector("#run-state[data-state='running']", timeout=10_000)
+    time.sleep(1.5)
+    screenshot(page, "editor-running-desktop")
+    page.wait_for_selector("#run-percent:has-text('100 %')", timeout=30_000)
+    page.wait_for_selector("#run-state[data-state='completed']", timeout=10_000)
+    perf = page.evaluate("({...window.__rehapPerf})")
+    screenshot(page, "editor-completed-desktop")
+    longest = max([t["duration"] for t in perf["longTasks"]], default=0.0)
+    PERF_FILE.parent.mkdir(parents=True, exist_ok=True)
+    PERF_FILE.write_text(json.dumps({"longest_task_ms": longest, "long_tasks": len(perf["longTasks"]),
+                                     "max_frame_gap_ms": perf["maxFrameGapMs"], "live_states": perf["liveStates"],
+                                     "plot_draws": perf["plotDraws"]}, indent=1))
+    assert perf["liveStates"] >= 40, perf  # 20 Hz over a 3.5 s run
+    assert perf["plotDraws"] >= 20, perf
+    assert longest < 100, f"the main thread was blocked {longest:.0f} ms during the run (goal < 50): {perf}"
+    run = console.http.get("/api/runs", params={"patient_id": console.patient_id}).json()[0]
+    assert run["state"] == "completed" and run["controller"] == "paper"
+
+
+def test_a_second_run_holds_for_discomfort_resumes_and_is_cancelled(page, console) -> None:
+    new_routine(page, console, f"long {time.time():.0f}", LONG)
+    wait_idle(console)
+    start_run(page)
+    page.wait_for_selector("#run-state[data-state='running']", timeout=10_000)
+    time.sleep(1.5)
+    page.click("#run-discomfort")
+    page.wait_for_selector(".toast:has-text('Discomfort logged')")
+    page.wait_for_selector("#run-state[data-state='held']", timeout=10_000)
+    reports = console.http.get(f"/api/patients/{console.patient_id}/discomfort").json()
+    assert reports and reports[0]["femur_deg"] is not None and reports[0]["run_id"] is not None
+    page.click("#run-resume")
+    page.wait_for_selector("#run-state[data-state='running']", timeout=10_000)
+    page.click("#run-cancel")
+    page.wait_for_selector("#run-state[data-state='cancelled']", timeout=15_000)
+    assert page.inner_text("#run-percent") != "100 %"
+
+
+def test_capture_mode_jogs_the_simulated_device_and_records_a_line(page, console) -> None:
+    new_routine(page, console, f"captured {time.time():.0f}", "; captured\n")
+    wait_idle(console)
+    start = console.device()["femur_deg"]
+    page.click("#tab-capture")
+    slider = page.locator("#capture-femur")
+    slider.wait_for()
+    box = slider.bounding_box()
+    y = box["y"] + box["height"] / 2
+    page.mouse.move(box["x"] + 8, y)
+    page.mouse.down()
+    page.mouse.move(box["x"] + box["width"] * 0.4, y, steps=8)  # towards 24 deg of 0..60
+    page.wait_for_selector("#capture-state:has-text('moving')")
+    assert wait_for(lambda: console.device()["femur_deg"] > start + 3, 6), console.device()
+    screenshot(page, "capture-desktop")
+    page.mouse.up()
+    page.wait_for_selector("#capture-state:has-text('held')")
+    time.sleep(1.0)  # the gateway's dead-man (500 ms) has held it
+    stopped = console.device()["femur_deg"]
+    time.sleep(0.6)
+    assert abs(console.device()["femur_deg"] - stopped) < 0.5, "the leg kept moving after the slider was let go"
+    page.click("#capture-record")
+    page.wait_for_selector(".toast:has-text('Recorded')")
+    text = page.evaluate("window.__rehapEditor.state.doc.toString()")
+    line = text.strip().splitlines()[-1]
+    assert line.startswith("t") and "a" in line and "b" in line, text
+    page.wait_for_selector("#editor-status:has-text('no errors')")
+
+
+@pytest.mark.parametrize("size", ["desktop", "tablet-portrait"])
+def test_every_module_renders_for_screenshots(browser, console, size) -> None:
+    page = new_page(browser, console, size)
+    shots = {"patients": "#/patients", "patient": f"#/patients/{console.patient_id}", "routines": "#/routines",
+             "devices": "#/devices"}
+    for name, hash_ in shots.items():
+        page.goto(console.url + "/" + hash_)
+        page.wait_for_selector("main.page .card")
+        if name == "patient":
+            page.wait_for_selector("#history-plot canvas")
+        screenshot(page, f"{name}-{size}")
+    routine = console.http.get("/api/routines").json()[0]["id"]
+    page.goto(console.url + f"/#/editor/{routine}")
+    page.wait_for_selector(".cm-content")
+    page.select_option("#patient-select", str(console.patient_id))
+    for tab in ("run", "capture", "teach"):
+        page.click(f"#tab-{tab}")
+        time.sleep(0.4)
+        screenshot(page, f"editor-{tab}-{size}")
+    width = page.evaluate("document.documentElement.scrollWidth")
+    assert width <= SIZES[size][0], f"the page scrolls sideways at {size}: {width} px"
+    assert page.is_visible("#estop")
+    assert page.errors == []
+    page.context.close()
+
+
+def test_estop_from_the_button_on_every_page(page, console) -> None:
+    wait_idle(console)
+    page.goto(console.url + "/#/routines")
+    page.wait_for_selector("#routines-table")
+    page.click("#estop")
+    page.wait_for_selector(".toast:has-text('E-stop sent')")
+    assert wait_for(lambda: console.device()["state"] == "fault", 5), console.device()
+    assert console.device()["fault"] is not None
+    assert SCREENSHOTS.is_dir()
