@@ -60,9 +60,10 @@ async def proxy_http(teach: TeachServer, path: str, query: str, accept_encoding:
     url = f"http://127.0.0.1:{port}/{path}" + (f"?{query}" if query else "")
     headers = {"Accept-Encoding": accept_encoding} if accept_encoding else {}
     async with httpx.AsyncClient(timeout=10.0, trust_env=False) as client:
-        upstream = await client.get(url, headers=headers)
+        async with client.stream("GET", url, headers=headers) as upstream:
+            body = b"".join([chunk async for chunk in upstream.aiter_raw()])  # as sent: gzip stays gzip
     passed = {k: v for k, v in upstream.headers.items() if k.lower() in _PASSED_HEADERS}
-    return Response(upstream.content, status_code=upstream.status_code, headers={**passed, **SECURITY_HEADERS})
+    return Response(body, status_code=upstream.status_code, headers={**passed, **SECURITY_HEADERS})
 
 
 async def proxy_websocket(websocket: WebSocket, teach: TeachServer) -> None:
@@ -72,7 +73,7 @@ async def proxy_websocket(websocket: WebSocket, teach: TeachServer) -> None:
     viser_protocols = [Subprotocol(p) for p in offered if p.startswith("viser-v")]
     try:
         upstream = await connect(f"ws://127.0.0.1:{port}/", subprotocols=viser_protocols or None,
-                                 max_size=MAX_SERVER_FRAME, compression=None, open_timeout=10,
+                                 max_size=MAX_SERVER_FRAME, compression=None, open_timeout=10, close_timeout=2,
                                  proxy=None)
     except (OSError, websockets.exceptions.WebSocketException, asyncio.TimeoutError) as exc:
         log.warning("teach mode: viser did not take the connection: %s", exc)
@@ -111,11 +112,14 @@ async def proxy_websocket(websocket: WebSocket, teach: TeachServer) -> None:
                     task.exception(), (websockets.exceptions.ConnectionClosed, RuntimeError)):
                 log.warning("teach mode: proxy side ended: %r", task.exception())
     finally:
-        for task in tasks:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
-        await upstream.close()
         try:
-            await websocket.close()
-        except RuntimeError:
-            pass  # already closed by the browser
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            try:
+                await websocket.close()
+            except RuntimeError:
+                pass  # already closed by the browser
+            await upstream.close()
+        finally:
+            upstream.transport.abort()  # if we were cancelled on the way: never leave viser a half-open socket

@@ -91,7 +91,7 @@ class TeachServer:
         self._start_lock = threading.Lock()
         self._server: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._waiters: set[asyncio.Event] = set()
+        self._waiters: set[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = set()
         self._stop = threading.Event()
         self._animator: threading.Thread | None = None
         self.refused_by_server = 0  # share-tunnel requests that reached viser and were refused there
@@ -265,31 +265,32 @@ class TeachServer:
 
     async def wait_lines(self, after: int, timeout_s: float) -> list[dict[str, Any]]:
         """The lines after ``after``, waiting up to ``timeout_s`` for one (on the webapp's loop)."""
-        deadline = asyncio.get_running_loop().time() + timeout_s
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
         while True:
-            event = asyncio.Event()
-            self._waiters.add(event)
+            waiter = (loop, asyncio.Event())
+            with self._lock:
+                self._waiters.add(waiter)
             try:
                 lines = self.lines_after(after)
-                remaining = deadline - asyncio.get_running_loop().time()
+                remaining = deadline - loop.time()
                 if lines or remaining <= 0:
                     return lines
                 try:
-                    await asyncio.wait_for(event.wait(), remaining)
+                    await asyncio.wait_for(waiter[1].wait(), remaining)
                 except asyncio.TimeoutError:
                     pass
             finally:
-                self._waiters.discard(event)
+                with self._lock:
+                    self._waiters.discard(waiter)
 
     def _wake(self) -> None:
-        """From viser's threads: wake the waiters on the webapp's event loop."""
-        loop = self._loop
-        if loop is not None and not loop.is_closed():
-            loop.call_soon_threadsafe(self._wake_all)
-
-    def _wake_all(self) -> None:
-        for event in list(self._waiters):
-            event.set()
+        """From viser's threads: set each waiter's event on its own event loop."""
+        with self._lock:
+            waiters = list(self._waiters)
+        for loop, event in waiters:
+            if not loop.is_closed():
+                loop.call_soon_threadsafe(event.set)
 
     # ------------------------------------------------------------------ replay
 
@@ -464,8 +465,16 @@ class TeachServer:
                                                      wxyz=wxyz_for("femur", self.pose.femur_deg), **ring)
         h["knee_ring"] = scene.add_transform_controls("/leg/femur/knee_ring", scale=0.26, position=(lf, 0.0, 0.0),
                                                       wxyz=wxyz_for("tibia", self.pose.tibia_deg), **ring)
-        h["hip_ring"].on_update(lambda event: self._on_ring("femur", event))
-        h["knee_ring"].on_update(lambda event: self._on_ring("tibia", event))
+        # async callbacks: viser awaits them on its loop in the order the messages came (its thread
+        # pool would run a drag's updates out of order); they only take our lock, briefly
+        async def hip_moved(event: Any) -> None:
+            self._on_ring("femur", event)
+
+        async def knee_moved(event: Any) -> None:
+            self._on_ring("tibia", event)
+
+        h["hip_ring"].on_update(hip_moved)
+        h["knee_ring"].on_update(knee_moved)
 
         h["ghosts"] = [self._add_leg(f"/ghost{i}", COLORS[f"ghost{i + 1}"], opacity, visible=False)
                        for i, opacity in enumerate((0.38, 0.2))]
@@ -482,8 +491,14 @@ class TeachServer:
                                            self.pose.femur_deg)
         h["tibia_slider"] = gui.add_slider("Knee b (°)", limits.tibia.min_deg, limits.tibia.max_deg, 0.1,
                                            self.pose.tibia_deg)
-        h["femur_slider"].on_update(lambda event: self._on_slider("femur", float(event.target.value)))
-        h["tibia_slider"].on_update(lambda event: self._on_slider("tibia", float(event.target.value)))
+        async def femur_slid(event: Any) -> None:
+            self._on_slider("femur", float(event.target.value))
+
+        async def tibia_slid(event: Any) -> None:
+            self._on_slider("tibia", float(event.target.value))
+
+        h["femur_slider"].on_update(femur_slid)
+        h["tibia_slider"].on_update(tibia_slid)
         h["pose"] = gui.add_markdown("")
         h["add"] = gui.add_button("Add position", hint="Append the leg's position to the editor as a t line (Enter)",
                                   color="green", disabled=not patient.id)
