@@ -17,6 +17,7 @@ Ctrl-C reaches only this process, which then stops them in order.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import select
 import shutil
@@ -56,13 +57,26 @@ def _find_sim(given: str | None) -> Path | None:
     return None
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when `rehap up` dies, however it
+    dies (SIGKILL included). Each child has its own session so that a
+    terminal's Ctrl-C reaches only `rehap up`, which stops them in order;
+    without this a killed `rehap up` would leave them running for good."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() == 1:  # the parent died before prctl took effect
+            os._exit(1)
+
+
 class _Child:
     def __init__(self, name: str, argv: list[str], log: Path) -> None:
         self.name = name
         self.log = log
         self._log_file = open(log, "ab")
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self._log_file, stdin=subprocess.DEVNULL,
-                                     start_new_session=True)
+                                     start_new_session=True, preexec_fn=_die_with_parent)
 
     def first_line(self, timeout_s: float) -> str | None:
         """The first line the child prints; the rest of its output goes to its log."""
