@@ -37,6 +37,7 @@ from .models import (
     HistoryQuery,
     HistoryReply,
     JobProgress,
+    JobStatus,
     SetPosition,
     State,
     parse_event,
@@ -181,6 +182,12 @@ class GatewayClient:
         request = SetPosition(femur_deg=femur_deg, tibia_deg=tibia_deg, issued_by=issued_by, request_id=request_id)
         return self.command(request, timeout_s=timeout_s)
 
+    def job_status(self, job_id: str | None = None, *, timeout_s: float = 5.0) -> CommandReply:
+        """Read-only: ``reply.job_id`` is the job the gateway runs now (None:
+        none); ``reply.detail["job"]`` what this gateway process knows of
+        ``job_id`` (None: it never ran it, or was restarted since)."""
+        return self.command(JobStatus(job_id=job_id), timeout_s=timeout_s)
+
     # ------------------------------------------------------------------ history
 
     def history(self, query: HistoryQuery | None = None, *, timeout_s: float = 5.0, **fields: Any) -> HistoryReply:
@@ -290,7 +297,7 @@ class Follower:
         except Exception:
             log.exception("follow callback failed")
 
-    def _fetch(self, after_seq: int, until_seq: int, **fields: Any) -> int:
+    def _fetch(self, after_seq: int, until_seq: int | None, **fields: Any) -> int:
         """Deliver recorded records after_seq < seq <= until_seq; how many."""
         count = 0
         try:
@@ -323,6 +330,11 @@ class Follower:
                 pass
         if self._stop.is_set():
             return
+        if first is None and self.after_seq is not None:
+            # Nothing live yet (an idle device, a gateway still connecting):
+            # what was recorded after after_seq is backfilled all the same.
+            self.next_seq = self.after_seq + 1
+            self.backfilled += self._fetch(self.after_seq, None)
         if first is not None:
             pending[first.seq] = _Pending(first, time.monotonic())
             start_after: int | None = None

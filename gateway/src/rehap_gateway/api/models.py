@@ -47,6 +47,7 @@ __all__ = [
     "HoldReachedEvent",
     "JobProgress",
     "JobState",
+    "JobStatus",
     "JobTransitionEvent",
     "LinkState",
     "Record",
@@ -81,6 +82,8 @@ API_VERSION = 1
 DeviceStateName = Literal["boot", "locked", "idle", "running", "held", "fault"]
 JobState = Literal["queued", "running", "held", "completed", "cancelled", "failed", "interrupted"]
 TERMINAL_JOB_STATES: frozenset[str] = frozenset({"completed", "cancelled", "failed", "interrupted"})
+#: a caller's job id (StartJob.job_id): 1-64 letters, digits, '.', '_', ':', '-'
+JOB_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._:-]{0,63}$"
 
 
 def device_state_name(state: int | DeviceState) -> DeviceStateName:
@@ -359,7 +362,9 @@ class StartJob(_Command):
     routine: str  # routine text (rehap_routines language)
     limits: Limits  # the patient's range of motion and speed limits
     controller: Literal["paper", "rehap"] = "rehap"
-    job_id: str | None = None  # the gateway makes one if absent
+    #: the job's id if given: globally unique (the webapp sends a UUID), a job
+    #: id this gateway has used is refused; absent: ``job-<instance>-<n>``
+    job_id: str | None = Field(default=None, pattern=JOB_ID_PATTERN)
     patient_height_m: float = Field(default=1.75, gt=0.5, lt=2.5)
     patient_weight_kg: float = Field(default=75.0, gt=10.0, lt=300.0)
     resistance_sensitivity: float = Field(default=0.5, ge=0.0, le=1.0)
@@ -370,14 +375,27 @@ class StartJob(_Command):
 
 class Hold(_Command):
     command: Literal["hold"] = "hold"
+    job_id: str | None = None  # if given: refused (no_job / wrong_state) unless it is the job running now
 
 
 class Resume(_Command):
     command: Literal["resume"] = "resume"
+    job_id: str | None = None  # as Hold's
 
 
 class Cancel(_Command):
     command: Literal["cancel"] = "cancel"
+    job_id: str | None = None  # as Hold's
+
+
+class JobStatus(_Command):
+    """Read-only: the reply's ``job_id`` is the job running now (None: none)
+    and ``detail`` says what this gateway process knows of ``job_id``
+    (``{"job": {"job_id", "state", "reason"} | None, "running": ...}``).
+    It never acts and is not recorded."""
+
+    command: Literal["job_status"] = "job_status"
+    job_id: str | None = None
 
 
 class Estop(_Command):
@@ -420,7 +438,7 @@ class SetPosition(_Command):
 
 
 Command = Annotated[
-    Union[StartJob, Hold, Resume, Cancel, Estop, ClearFault, Discomfort, Jog, JogKeepalive, SetPosition],
+    Union[StartJob, Hold, Resume, Cancel, Estop, ClearFault, Discomfort, Jog, JogKeepalive, SetPosition, JobStatus],
     Field(discriminator="command"),
 ]
 

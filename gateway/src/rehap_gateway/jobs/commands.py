@@ -62,6 +62,18 @@ class DeviceCommands:
             raise CommandRefused("wrong_job_state", f"job {job.job_id} is {job.state.value}")
         return job
 
+    def require_job_id(self, job_id: str | None) -> None:
+        """A hold, resume or cancel that names its job acts on that job only:
+        refused (``no_job`` with no job running, ``wrong_state`` with another
+        one) unless ``job_id`` is the job running now. None: no check."""
+        if job_id is None:
+            return
+        job = self.runner.job if self.runner.active else None
+        if job is None:
+            raise CommandRefused("no_job", f"job {job_id} is not running: no job is running")
+        if job.job_id != job_id:
+            raise CommandRefused("wrong_state", f"job {job_id} is not running: the device runs job {job.job_id}")
+
     # ------------------------------------------------------------ a job's commands
 
     async def hold(self) -> Job:

@@ -65,7 +65,7 @@ class JobRequest:
     limits: Limits
     patient: PatientSettings = PatientSettings()
     filename: str = "<routine>"
-    run_id: str = ""  # the caller's name for the run (the webapp's), echoed back
+    run_id: str = ""  # the caller's job id (StartJob.job_id): the job's id when given, echoed back
 
 
 @dataclass(slots=True)
