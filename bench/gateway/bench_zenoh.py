@@ -221,7 +221,8 @@ def run_micro(reports: int, db: str) -> dict[str, float]:
     the bytes of each report frame go into the real ``DeviceLink`` of a real
     ``GatewayService`` (frame decode, the sender's acknowledgement
     bookkeeping, decode, ConnectionManager, DeviceControl, the job runner's
-    and the service's listeners, ``State``), then ``GatewayServer.publish``
+    and the service's listeners, ``State``; the first report on the loop's
+    path, the rest on the reader thread's, as in the gateway), then ``GatewayServer.publish``
     (Recorder: seq, JSON, SQLite batch) and a Zenoh put to a subscribed
     client session. Back to back, so wake-ups and idle costs are excluded:
     the floor that the 100 Hz figure adds to, and independent of the
@@ -246,11 +247,13 @@ def run_micro(reports: int, db: str) -> dict[str, float]:
     async def run() -> tuple[float, float]:
         service = GatewayService("socket://127.0.0.1:1", device_id=DEVICE)  # never opened
         connection = service.connection
-        link = DeviceLink(connection._on_message, lambda reason: None)  # no transport: nothing is written
+        # no transport: nothing is written; reports take the reader thread's path (off_loop) as in the gateway
+        link = DeviceLink(connection._on_message, lambda reason: None, off_loop=connection._off_loop)
         connection._link = link
         connection.state = ConnectionState.CONNECTED
         connection.identity = DeviceIdentity(1, "bench", PROTOCOL_HASH, 16, 8)
         service.control.on_connected(connection.identity, None)
+        connection._off_loop_ok = True
         server = GatewayServer(service, router, DEVICE, recorder=recorder)
         await server.start()
         frames = []

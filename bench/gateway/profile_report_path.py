@@ -78,9 +78,9 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
 
     from rehap_gateway import link as link_module
 
-    # CPU of the event-loop thread inside the per-chunk read path (decode,
-    # listeners, record, publish) vs. the rest of that thread (loop turns,
-    # timers, the link's poll loop, supervision).
+    # CPU inside the per-chunk read path (decode, listeners, record, publish;
+    # on the link's reader thread, or on the loop for what goes there) vs.
+    # the rest (waiting, loop turns, timers, the poll loop, supervision).
     in_path = [0.0]
     original = link_module.DeviceLink._on_data
 
@@ -94,9 +94,24 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
     link_module.DeviceLink._on_data = timed
     service = GatewayService(url, device_id="bench")
     reports = [0]
-    service.control.on_report(lambda report: reports.__setitem__(0, reports[0] + 1))
+    count = lambda report: reports.__setitem__(0, reports[0] + 1)  # noqa: E731
+    service.control.on_report(count, off_loop=count)  # (without off_loop every report would go through the loop)
     settings = ZenohSettings.for_gateway(listen=[f"tcp/127.0.0.1:{zenoh_port}"])
     async with serve(service, "bench", settings=settings, db_path=db) as server:
+        put_s = [0.0]  # CPU of the calling thread inside Zenoh's put (a part of the read path)
+
+        class _TimedPublisher:
+            def __init__(self, publisher):
+                self._publisher = publisher
+
+            def put(self, payload):
+                t0 = time.thread_time()
+                try:
+                    return self._publisher.put(payload)
+                finally:
+                    put_s[0] += time.thread_time() - t0
+
+        server._publishers = {topic: _TimedPublisher(p) for topic, p in server._publishers.items()}
         await service.start()
         await service.connection.wait_connected(5)
         if job:  # a long slow job, so the runner's per-report work (progress, streaming) is in the figure
@@ -110,7 +125,7 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
         r0, cpu0, wall0, pub0 = reports[0], time.process_time(), time.monotonic(), server.published
         load0 = os.getloadavg()
         threads0 = thread_cpu_s()
-        path0 = in_path[0]
+        path0, put0 = in_path[0], put_s[0]
         if profiler:
             profiler.enable()
         await asyncio.sleep(seconds)
@@ -118,7 +133,7 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
             profiler.disable()
         r1, cpu1, wall1, pub1 = reports[0], time.process_time(), time.monotonic(), server.published
         threads1 = thread_cpu_s()
-        path1 = in_path[0]
+        path1, put1 = in_path[0], put_s[0]
         load1 = os.getloadavg()
         job_state = service.runner.job.state.value if service.runner.job else None
         await service.stop()
@@ -128,6 +143,7 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
         "cpu_us_per_report": (cpu1 - cpu0) / max(1, n) * 1e6,
         "cpu_percent_of_core": 100 * (cpu1 - cpu0) / (wall1 - wall0),
         "read_path_us_per_report": (path1 - path0) / max(1, n) * 1e6,
+        "put_us_per_report": (put1 - put0) / max(1, n) * 1e6,
         "loadavg_1m": (load0[0] + load1[0]) / 2, "job_state_at_end": job_state,
         "threads_us_per_report": {name: (threads1[name] - threads0.get(name, 0.0)) / max(1, n) * 1e6
                                   for name in threads1 if threads1[name] - threads0.get(name, 0.0) > 0},
@@ -168,8 +184,8 @@ def main() -> int:
           f"published {result['published']}, job {result['job_state_at_end']}")
     print(f"gateway CPU per report: {result['cpu_us_per_report']:.0f} us (all threads)   "
           f"= {result['cpu_percent_of_core']:.2f} % of one core   goal <= 5 %")
-    print(f"  of which the read path (serial bytes -> decode -> listeners -> record -> put), loop thread: "
-          f"{result['read_path_us_per_report']:.0f} us")
+    print(f"  of which the read path (serial bytes -> decode -> listeners -> record -> put; reader thread or loop): "
+          f"{result['read_path_us_per_report']:.0f} us, Zenoh's put in it {result['put_us_per_report']:.0f} us")
     by_thread = sorted(result["threads_us_per_report"].items(), key=lambda kv: -kv[1])
     print("  by thread (us per report, 10 ms clock ticks): " + ", ".join(f"{k} {v:.0f}" for k, v in by_thread))
     print(f"machine: {os.cpu_count()} CPUs, load average (1 min) {result['loadavg_1m']:.2f} while measuring"
