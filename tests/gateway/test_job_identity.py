@@ -108,6 +108,11 @@ def test_hold_resume_cancel_naming_another_job_are_refused_and_leave_the_job_alo
     assert none.refusal == "no_job" and "web-gone" in none.reason
     status = client.job_status("web-gone")
     assert status.accepted and status.job_id is None and status.detail["job"] is None
+    # a cancel that came before its start_job (a caller that gave up on the reply) forbids the start
+    early = client.command(Cancel(job_id="web-early"), timeout_s=5)
+    assert early.refusal == "no_job"
+    late = client.command(_job(job_id="web-early"), timeout_s=10)
+    assert late.refusal == "wrong_state" and "cancelled before it started" in late.reason
     started = client.command(_job(LONG_ROUTINE, job_id="web-long-1"), timeout_s=10)
     assert started.accepted, started
     assert wait_for(lambda: client.job_status("web-long-1").detail["job"]["state"] == "running", timeout_s=10)

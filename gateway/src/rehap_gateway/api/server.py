@@ -198,7 +198,7 @@ class GatewayServer:
         commands = getattr(self.service, "commands", None)
         if request.command in _NAMES_A_JOB and request.job_id is not None and commands is not None:
             try:
-                commands.require_job_id(request.job_id)
+                commands.require_job_id(request.job_id, cancel=request.command == "cancel")
             except CommandRefused as refused:
                 current = runner.job.job_id if runner is not None and runner.active else None
                 return CommandReply.refuse(request, refused.code, refused.reason, job_id=current)  # type: ignore[arg-type]

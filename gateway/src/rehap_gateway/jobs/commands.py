@@ -62,13 +62,17 @@ class DeviceCommands:
             raise CommandRefused("wrong_job_state", f"job {job.job_id} is {job.state.value}")
         return job
 
-    def require_job_id(self, job_id: str | None) -> None:
+    def require_job_id(self, job_id: str | None, *, cancel: bool = False) -> None:
         """A hold, resume or cancel that names its job acts on that job only:
         refused (``no_job`` with no job running, ``wrong_state`` with another
-        one) unless ``job_id`` is the job running now. None: no check."""
+        one) unless ``job_id`` is the job running now. None: no check. A
+        refused ``cancel`` also forbids the id: a start_job that comes after
+        it (one whose reply the caller gave up on) is refused."""
         if job_id is None:
             return
         job = self.runner.job if self.runner.active else None
+        if cancel and (job is None or job.job_id != job_id):
+            self.runner.forbid(job_id)
         if job is None:
             raise CommandRefused("no_job", f"job {job_id} is not running: no job is running")
         if job.job_id != job_id:

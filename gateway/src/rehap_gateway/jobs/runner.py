@@ -87,6 +87,7 @@ class JobRunner:
         self._on_job = on_job or (lambda job, transition: None)
         self._ids = itertools.count(1)
         self.instance_id = new_instance_id()  # job ids: job-<instance>-<n>, unique across restarts
+        self._forbidden: dict[str, None] = {}  # caller job ids cancelled before they started (oldest first)
         self._task: asyncio.Task | None = None
         self._last_progress_ms = 0
         self._host_stall = False
@@ -137,10 +138,18 @@ class JobRunner:
         globally unique, and one this runner has used is refused — else
         ``job-<instance>-<n>``."""
         if request.run_id:
+            if request.run_id in self._forbidden:
+                raise CommandRefused("wrong_state", f"job {request.run_id} was cancelled before it started")
             if any(j.job_id == request.run_id for j in self.history):
                 raise CommandRefused("wrong_state", f"job id {request.run_id!r} was already used: job ids are never reused")
             return request.run_id
         return f"job-{self.instance_id}-{next(self._ids)}"
+
+    def forbid(self, job_id: str) -> None:
+        """A cancel came for ``job_id`` before any such job: never start it."""
+        self._forbidden[job_id] = None
+        while len(self._forbidden) > 1000:
+            del self._forbidden[next(iter(self._forbidden))]
 
     def _compile(self, request: JobRequest, start: Pose) -> CompiledRoutine:
         try:
