@@ -22,7 +22,7 @@ from typing import Any
 import httpx
 import msgspec
 import websockets
-from fastapi import WebSocket
+from fastapi import WebSocket, WebSocketDisconnect
 from starlette.responses import Response
 from websockets.asyncio.client import connect
 from websockets.typing import Subprotocol
@@ -109,7 +109,7 @@ async def proxy_websocket(websocket: WebSocket, teach: TeachServer) -> None:
         done, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
         for task in done:
             if task.exception() is not None and not isinstance(
-                    task.exception(), (websockets.exceptions.ConnectionClosed, RuntimeError)):
+                    task.exception(), (websockets.exceptions.ConnectionClosed, RuntimeError, WebSocketDisconnect)):
                 log.warning("teach mode: proxy side ended: %r", task.exception())
     finally:
         try:
@@ -118,7 +118,7 @@ async def proxy_websocket(websocket: WebSocket, teach: TeachServer) -> None:
             await asyncio.gather(*tasks, return_exceptions=True)
             try:
                 await websocket.close()
-            except RuntimeError:
+            except (RuntimeError, WebSocketDisconnect):
                 pass  # already closed by the browser
             await upstream.close()
         finally:

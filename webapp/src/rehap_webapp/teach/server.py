@@ -145,7 +145,7 @@ class TeachServer:
             server.request_share_url = self._refuse_share_url  # type: ignore[method-assign]
             server.gui.configure_theme(show_share_button=False, show_logo=False, control_width="medium")
             server.scene.set_up_direction("+z")
-            server.initial_camera.position = (0.45, -1.9, 0.55)
+            server.initial_camera.position = (0.45, -1.35, 0.45)
             server.initial_camera.look_at = (0.4, 0.0, 0.15)
             self._server = server
             with self._lock:
@@ -477,7 +477,7 @@ class TeachServer:
         h["knee_ring"].on_update(knee_moved)
 
         h["ghosts"] = [self._add_leg(f"/ghost{i}", COLORS[f"ghost{i + 1}"], opacity, visible=False)
-                       for i, opacity in enumerate((0.38, 0.2))]
+                       for i, opacity in enumerate((0.5, 0.3))]
         if self.device_id and self._device_state is not None:
             h["device"] = self._add_leg("/device", COLORS["device"], 0.75, visible=False, offset_y=DEVICE_OFFSET_Y)
             scene.add_label("/device/label", f"device {self.device_id}", position=(0.0, 0.0, 0.25))

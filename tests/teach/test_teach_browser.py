@@ -1,0 +1,96 @@
+"""Teach mode in a real browser: Debian's chromium (no download) through
+Playwright, the webapp on uvicorn at 127.0.0.1, viser behind /teach/. The
+leg is posed through the API (dragging a ring headless is impractical), the
+panel's "Add position" is clicked, and a t line comes out. Screenshot:
+var/screenshots/teach.png. Skipped, saying why, without Playwright or chromium."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import threading
+from pathlib import Path
+
+import pytest
+
+from rehap_routines import trajectory
+
+from conftest import PASSWORDS, PATIENT, free_port, wait_for
+
+ROOT = Path(__file__).resolve().parents[2]
+SCREENSHOTS = ROOT / "var" / "screenshots"
+
+
+def _chromium() -> str | None:
+    path = os.environ.get("REHAP_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+    return path if os.path.isfile(path) and os.access(path, os.X_OK) else None
+
+
+@pytest.fixture
+def served(tmp_path):
+    import httpx
+    import uvicorn
+
+    from rehap_webapp.app import create_app
+    from rehap_webapp.auth import create_user
+    from rehap_webapp.settings import WebSettings
+
+    port = free_port()
+    app = create_app(WebSettings(data_dir=tmp_path / "web", host="127.0.0.1", port=port, cookie_secure=False))
+    with app.state.db.sessions() as db:
+        create_user(db, "therapist", "therapist", PASSWORDS["therapist"])
+        db.commit()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning",
+                                           ws="websockets-sansio"))
+    thread = threading.Thread(target=server.run, name="teach-uvicorn", daemon=True)
+    thread.start()
+    assert wait_for(lambda: server.started, 20), "uvicorn did not start"
+    url = f"http://127.0.0.1:{port}"
+    http = httpx.Client(base_url=url, timeout=15, trust_env=False)
+    reply = http.post("/api/auth/login", json={"username": "therapist", "password": PASSWORDS["therapist"]})
+    http.headers["X-CSRF-Token"] = reply.json()["csrf_token"]
+    yield url, http, app
+    http.close()
+    server.should_exit = True
+    thread.join(20)
+    assert not app.state.teach.started
+
+
+def test_teach_mode_in_chromium_shows_the_leg_and_writes_a_line(served) -> None:
+    sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Python is not installed")
+    chromium = _chromium()
+    if chromium is None:
+        pytest.skip("no chromium at /usr/bin/chromium (apt-get install chromium): the teach browser test needs it")
+    url, http, app = served
+    patient_id = http.post("/api/patients", json=PATIENT).json()["id"]
+    session = http.post("/api/teach/session", json={"patient_id": patient_id, "routine_text": "t10a10b5\n"}).json()
+    with sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=chromium, headless=True,
+                                             args=["--enable-unsafe-swiftshader", "--use-angle=swiftshader"])
+        try:
+            context = browser.new_context(viewport={"width": 1280, "height": 800})
+            login = context.request.post(f"{url}/api/auth/login",
+                                         data={"username": "therapist", "password": PASSWORDS["therapist"]})
+            assert login.ok, login.text()
+            page = context.new_page()
+            page.goto(f"{url}/teach/")
+            add = page.get_by_role("button", name="Add position")
+            add.wait_for(timeout=30_000)  # the panel came over the proxied WebSocket
+            assert page.get_by_text("Ana Example").first.is_visible()
+            for femur, tibia in ((40, 70), (25, 30)):
+                assert http.post("/api/teach/pose", json={"femur_deg": femur, "tibia_deg": tibia}).status_code == 200
+                page.wait_for_timeout(400)
+                add.click()
+                assert wait_for(lambda: len(http.get("/api/teach/lines",
+                                                     params={"after": session["last_seq"]}).json()["lines"])
+                                >= (1 if femur == 40 else 2), 10)
+            page.wait_for_timeout(1500)  # let the ghost legs and the panel redraw
+            SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(SCREENSHOTS / "teach.png"))
+        finally:
+            browser.close()
+    lines = http.get("/api/teach/lines", params={"after": session["last_seq"]}).json()["lines"]
+    # the knee is the slower link both times: 65 deg, then 40 deg, at 10 deg/s
+    expected = [math.ceil(trajectory.shortest_duration(d, 10) * 1000) / 1000 for d in (65, 40)]
+    assert [line["text"] for line in lines] == [f"t{expected[0]:g}a40b70", f"t{expected[1]:g}a25b30"]
