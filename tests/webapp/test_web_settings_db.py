@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import pytest
+from alembic import command
 from alembic.autogenerate import compare_metadata
+from alembic.script import ScriptDirectory
 from alembic.runtime.migration import MigrationContext
 from sqlalchemy import text
 
-from rehap_webapp.db.engine import Database
+from rehap_webapp.db.engine import Database, alembic_config
 from rehap_webapp.db.models import Base
 from rehap_webapp.settings import load_settings
 
@@ -36,5 +38,23 @@ def test_the_migrations_build_exactly_the_models_schema_in_wal_mode(tmp_path) ->
     with db.engine.connect() as connection:
         assert compare_metadata(MigrationContext.configure(connection), Base.metadata) == []
         assert connection.execute(text("PRAGMA journal_mode")).scalar() == "wal"
-        assert connection.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0002"
+        head = ScriptDirectory.from_config(alembic_config()).get_current_head()  # one head, whoever added the last
+        assert connection.execute(text("SELECT version_num FROM alembic_version")).scalar() == head
+    db.close()
+
+
+def test_migration_0004_stores_the_summary_of_the_versions_saved_before(tmp_path) -> None:
+    db = Database(f"sqlite:///{tmp_path / 'w.sqlite3'}")
+    config = alembic_config()
+    with db.engine.begin() as connection:
+        config.attributes["connection"] = connection
+        command.upgrade(config, "0003")
+        connection.execute(text("INSERT INTO routines (id, name, description, created_s, latest_version) "
+                                "VALUES (1, 'r', '', 0, 2)"))
+        connection.execute(text("INSERT INTO routine_versions (routine_id, version, text, created_s, created_by) "
+                                "VALUES (1, 1, 't1a1b1\nd1\n', 0, 'x'), (1, 2, 'not a routine', 0, 'x')"))
+    db.migrate()
+    with db.engine.connect() as connection:
+        rows = connection.execute(text("SELECT version, segments, duration_s FROM routine_versions ORDER BY version")).all()
+    assert [tuple(r) for r in rows] == [(1, 2, 2.0), (2, 0, 0.0)]
     db.close()

@@ -19,6 +19,7 @@ from fastapi.responses import HTMLResponse
 from rehap_gateway.api.zenoh_config import ZenohSettings
 
 from .auth import Throttle
+from .bodylimit import BodyLimit
 from .db.engine import Database
 from .errors import install_handlers
 from .gateways import DeviceHub
@@ -72,9 +73,11 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
     app.state.hub = DeviceHub(zenoh) if zenoh is not None and settings.zenoh_enabled else None
     if app.state.hub is not None:
         app.state.hub.on_device(app.state.recorder.attach)
+        app.state.hub.on_present(app.state.recorder.reconcile_soon)  # runs whose job no gateway runs any more
         app.state.hub.add_listener(app.state.live.publish)
     app.state.teach = TeachServer(device_state=teach_router.device_pose_reader(app.state.hub))
     install_handlers(app)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # before routing and authentication
     for module in (auth, preferences, patients, routines, devices, runs, capture):
         app.include_router(module.router)
     app.include_router(live_router)

@@ -17,13 +17,16 @@ and need no CSRF token (a browser never adds that header by itself).
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import hmac
 import secrets
 import threading
 import time
 from collections import defaultdict, deque
+from concurrent.futures import Executor
 from dataclasses import dataclass
+from functools import partial
 from typing import Iterator
 
 from argon2 import PasswordHasher
@@ -36,7 +39,7 @@ from sqlalchemy.orm import Session
 from .db.models import ROLES, ApiToken, User, WebSession
 
 __all__ = [
-    "ANY_ROLE", "CSRF_COOKIE", "CSRF_HEADER", "Principal", "Require", "SESSION_COOKIE", "Throttle",
+    "ANY_ROLE", "CSRF_COOKIE", "CSRF_HEADER", "Principal", "Require", "RequireOnOwnThreads", "SESSION_COOKIE", "Throttle",
     "authenticate", "create_user", "db_session", "hash_secret", "new_secret",
 ]
 
@@ -169,6 +172,19 @@ class Require:
             raise refuse(status.HTTP_403_FORBIDDEN,
                          f"this needs the {' or '.join(sorted(self.roles))} role; {principal.name} is {principal.role}")
         return principal
+
+
+class RequireOnOwnThreads(Require):
+    """:class:`Require`, checked on ``executor`` instead of the thread pool
+    that every sync endpoint shares: a route that must answer while that
+    pool is saturated (the e-stop) declares it and is ``async``."""
+
+    def __init__(self, executor: Executor, *roles: str) -> None:
+        super().__init__(*roles)
+        self.executor = executor
+
+    async def __call__(self, request: HTTPConnection) -> Principal:  # type: ignore[override]
+        return await asyncio.get_running_loop().run_in_executor(self.executor, partial(Require.__call__, self, request))
 
 
 def _same_origin(request: HTTPConnection) -> bool:

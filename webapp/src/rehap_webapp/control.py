@@ -53,7 +53,7 @@ def send(request: Request, db: Session, who: Principal, device_id: str, command:
     except SQLAlchemyError as error:
         db.rollback()
         if reply.accepted and command.command == "start_job":  # never a run that is not on record
-            hub.command(device_id, Cancel(issued_by=who.name), timeout_s=timeout_s)
+            hub.command(device_id, Cancel(job_id=reply.job_id, issued_by=who.name), timeout_s=timeout_s)
         raise ApiError(503, f"the database could not record {command.command} ({error.__class__.__name__}); "
                             "a started run was cancelled") from None
     if not reply.accepted:

@@ -49,6 +49,7 @@ class DeviceHub:
         self._lock = threading.Lock()
         self._listeners: list[Listener] = []
         self._on_device: list[Callable[[GatewayClient], None]] = []
+        self._on_present: list[Callable[[GatewayClient], None]] = []
         self._work: queue.Queue[tuple[str, bool] | None] = queue.Queue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -62,6 +63,11 @@ class DeviceHub:
     def on_device(self, callback: Callable[[GatewayClient], None]) -> None:
         """``callback(client)`` once per device, the first time it is present (worker thread)."""
         self._on_device.append(callback)
+
+    def on_present(self, callback: Callable[[GatewayClient], None]) -> None:
+        """``callback(client)`` each time a device becomes present: the first time, and again after
+        its gateway went away and came back (worker thread; keep it short)."""
+        self._on_present.append(callback)
 
     def start(self) -> None:
         if self.zenoh is None or self._thread is not None:
@@ -121,11 +127,19 @@ class DeviceHub:
     def _presence_changed(self, device_id: str, alive: bool) -> None:
         with self._lock:
             view = self._views.setdefault(device_id, DeviceView(device_id))
+            appeared = alive and not view.present
             view.present = alive
             new = alive and device_id not in self._clients
             if new:
                 client = GatewayClient(self.session, device_id)
                 self._clients[device_id] = client
+            present_client = self._clients.get(device_id)
+        if appeared and present_client is not None:
+            for callback in self._on_present:
+                try:
+                    callback(present_client)
+                except Exception:
+                    log.exception("presence callback failed for %s", device_id)
         if new:
             client.on_any(lambda record: self._record(device_id, record))
             for callback in self._on_device:

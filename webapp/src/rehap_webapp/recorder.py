@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import func, insert, select
+from sqlalchemy import func, insert, select, update
 
 from rehap_gateway.api.client import GatewayClient
 from rehap_gateway.api.models import TERMINAL_JOB_STATES, HistoryQuery, JobProgress, JobTransitionEvent, State
@@ -36,6 +36,7 @@ __all__ = ["RunRecorder"]
 
 log = logging.getLogger(__name__)
 BATCH_S = 0.1
+HISTORY_TRIES = 3  # asking for a job's first record, before following from the start of the recording
 
 
 @dataclass
@@ -81,6 +82,9 @@ class RunRecorder:
         self._thread = threading.Thread(target=self._writer, name="rehap-web-recorder", daemon=True)
         self.written = 0
         self._last_batch: list[Any] = []
+        #: per device, the latest job seen live that no run of ours is for (flagged in /api/devices)
+        self.unknown_jobs: dict[str, str] = {}
+        self.reconcile_min_age_s = 30.0  # younger runs are left to their start command
 
     def start(self) -> None:
         """Loads the runs that were not finished, then starts writing."""
@@ -115,6 +119,11 @@ class RunRecorder:
             held = self._done_starting(device_id)
         self._inbox.put(held)
 
+    def unbind(self, device_id: str, job_id: str) -> None:
+        """The run of ``job_id`` was removed (its start was refused)."""
+        with self._lock:
+            self._jobs.pop((device_id, job_id), None)
+
     def forget(self, device_id: str) -> None:
         """The start was refused (or failed)."""
         with self._lock:
@@ -143,6 +152,17 @@ class RunRecorder:
 
     # ------------------------------------------------------------------ feeds
 
+    def reconcile_soon(self, client: GatewayClient) -> None:
+        """:meth:`reconcile` on a thread of its own (the hub's worker must not wait for the gateway)."""
+
+        def run() -> None:
+            try:
+                self.reconcile(client)
+            except Exception:
+                log.exception("reconciling the runs of %s failed", client.device_id)
+
+        threading.Thread(target=run, name=f"rehap-web-reconcile-{client.device_id}", daemon=True).start()
+
     def attach(self, client: GatewayClient) -> None:
         """Follows a device: from after the last stored record of its unfinished runs, else live."""
         with self._lock:
@@ -151,14 +171,86 @@ class RunRecorder:
         for job_id, job in mine:
             if job.last_seq:
                 starts.append(job.last_seq)
-            else:  # killed before its first record was stored: from the job's first record
+                continue
+            # killed before its first record was stored: from the job's first record
+            reply = client.history(HistoryQuery(job_id=job_id, limit=1))
+            for _ in range(HISTORY_TRIES - 1):
+                if not reply.error:
+                    break
+                time.sleep(0.5)
                 reply = client.history(HistoryQuery(job_id=job_id, limit=1))
-                if not reply.error and reply.records:
-                    starts.append(reply.records[0].seq - 1)
+            if reply.error:  # never live only: from the start of the recording (what it cannot give is a gap)
+                log.warning("history of %s %s: %s; following from the start of its recording",
+                            client.device_id, job_id, reply.error)
+                starts.append(0)
+            elif reply.records:
+                starts.append(reply.records[0].seq - 1)
         after = min(starts) if starts else None
         log.info("recording %s from %s", client.device_id, "live" if after is None else f"seq {after}")
-        client.follow(lambda record, _live: self._inbox.put(record), after_seq=after,
+        client.follow(lambda record, live: self._received(record, live), after_seq=after,
                       on_gap=lambda first, last: self._inbox.put(("gap", client.device_id, first, last)))
+
+    def _received(self, record: Any, live: bool) -> None:
+        job_id = record.job_id
+        if live and job_id:
+            with self._lock:
+                known = (record.device_id, job_id) in self._jobs or record.device_id in self._starting
+                flagged = self.unknown_jobs.get(record.device_id) == job_id
+                if not known and not flagged:
+                    self.unknown_jobs[record.device_id] = job_id
+            if not known and not flagged:
+                log.warning("device %s runs job %s, which no run of this webapp is for (started elsewhere, "
+                            "or a start whose answer was lost)", record.device_id, job_id)
+        self._inbox.put(record)
+
+    # ------------------------------------------------------------------ reconciling
+
+    def reconcile(self, client: GatewayClient, *, min_age_s: float | None = None) -> list[int]:
+        """The device is (again) present: its runs not finished whose job its gateway no longer
+        runs, and whose end its recording does not have, are marked ``interrupted`` (nothing is
+        ever restarted). Runs younger than ``min_age_s`` are left to their start. The ids marked."""
+        device_id = client.device_id
+        min_age_s = self.reconcile_min_age_s if min_age_s is None else min_age_s
+        with self.db.sessions() as session:
+            runs = session.execute(select(Run.id, Run.job_id, func.max(RunRecord.seq))
+                                   .outerjoin(RunRecord, RunRecord.run_id == Run.id)
+                                   .where(Run.device_id == device_id, Run.state.not_in(TERMINAL_JOB_STATES),
+                                          Run.created_s < time.time() - min_age_s).group_by(Run.id)).all()
+        if not runs:
+            return []
+        status = client.job_status(timeout_s=5.0)
+        if not status.accepted:  # an older gateway, or no answer: never guess
+            log.warning("cannot reconcile the runs of %s: %s", device_id, status.reason)
+            return []
+        marked = []
+        for run_id, job_id, last_seq in runs:
+            if job_id == status.job_id:
+                continue  # it still runs it
+            known = (client.job_status(job_id, timeout_s=5.0).detail or {}).get("job")
+            if known and known.get("state") in TERMINAL_JOB_STATES:
+                continue  # it ended while we did not look: the feed brings its end
+            if self._recorded_end(client, job_id, last_seq or 0):
+                continue
+            reason = (f"interrupted: the gateway of {device_id} no longer runs job {job_id} (it was restarted, "
+                      "or lost the job); nothing was restarted")
+            with self.db.transaction() as session:
+                done = session.execute(update(Run).where(Run.id == run_id, Run.state.not_in(TERMINAL_JOB_STATES))
+                                       .values(state="interrupted", reason=reason, ended_s=time.time())).rowcount
+            if done:
+                log.warning("run %s: %s", run_id, reason)
+                marked.append(run_id)
+        return marked
+
+    @staticmethod
+    def _recorded_end(client: GatewayClient, job_id: str, after_seq: int) -> bool:
+        """Does the gateway's recording have the job's final progress (after ``after_seq``)?"""
+        last = None
+        try:
+            for record in client.iter_history(after_seq, job_id=job_id, topics=["job"]):
+                last = record
+        except RuntimeError:
+            return False
+        return isinstance(last, JobProgress) and last.state in TERMINAL_JOB_STATES
 
     # ------------------------------------------------------------------ writer
 

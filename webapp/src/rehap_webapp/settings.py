@@ -54,6 +54,10 @@ class WebSettings(BaseSettings):
     ws_max_state_hz: float = Field(default=50.0, gt=0, le=100)
     # Commands to the gateway: how long to wait for its answer.
     command_timeout_s: float = Field(default=5.0, gt=0)
+    # Request bodies larger than this are refused (413) before they are read or parsed, signed in or not.
+    max_body_bytes: int = Field(default=2 * 1024 * 1024, ge=1024)
+    # WebSockets: how often the session or token behind one is checked again (also on every client message).
+    ws_recheck_s: float = Field(default=15.0, gt=0, le=30)
 
     @field_validator("data_dir")
     @classmethod

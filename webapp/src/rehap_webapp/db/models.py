@@ -122,6 +122,9 @@ class RoutineVersion(Base):
     text: Mapped[str] = mapped_column(Text)
     created_s: Mapped[float] = mapped_column(Float)
     created_by: Mapped[str] = mapped_column(String(80))
+    # compiled against the device envelope when saved, so reads never compile (migration 0004)
+    segments: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    duration_s: Mapped[float | None] = mapped_column(Float, nullable=True)
 
     routine: Mapped[Routine] = relationship(back_populates="versions")
 

@@ -26,6 +26,10 @@ from .patients import get_patient, patient_limits
 router = APIRouter(prefix="/api/routines", tags=["routines"])
 
 MAX_TEXT = 1024 * 1024  # the language's own cap (LANGUAGE.md)
+#: the webapp's caps on a routine, so that compiling it (here, and in the gateway within its command
+#: timeout) stays far below a second: at most this many lines, and this many motion segments
+MAX_LINES = 20_000
+MAX_SEGMENTS = 20_000
 
 
 class RoutineIn(BaseModel):
@@ -81,24 +85,41 @@ class RoutineOut(BaseModel):
 
 
 def compile_text(text: str, limits: Limits = ENVELOPE) -> CompiledRoutine:
-    """The compiled routine, or ApiError 422 with every error's line, col and message."""
+    """The compiled routine, or ApiError 422 with every error's line, col and message
+    (also for a routine over :data:`MAX_LINES` lines or :data:`MAX_SEGMENTS` segments)."""
+    _check_lines(text)
     try:
-        return check(text, "routine", limits)
+        compiled = check(text, "routine", limits)
     except RoutineError as error:
         errors = routine_errors(error)
         first = errors[0] if errors else {"line": 0, "col": 0, "message": str(error)}
         raise ApiError(422, f"the routine has {error.total} error(s); first at line {first['line']}, "
                             f"col {first['col']}: {first['message']}", errors=errors) from None
+    _check_segments(compiled)
+    return compiled
+
+
+def _size_error(message: str) -> ApiError:
+    return ApiError(422, message, errors=[{"line": 0, "col": 0, "message": message}])
+
+
+def _check_lines(text: str) -> None:
+    lines = text.count("\n") + 1
+    if lines > MAX_LINES:
+        raise _size_error(f"the routine has {lines} lines; at most {MAX_LINES} are allowed (split it into routines)")
+
+
+def _check_segments(compiled: CompiledRoutine) -> None:
+    if len(compiled.segments) > MAX_SEGMENTS:
+        raise _size_error(f"the routine has {len(compiled.segments)} motion segments; at most {MAX_SEGMENTS} are allowed "
+                          "(split it into routines)")
 
 
 def _version_out(version: RoutineVersion) -> VersionOut:
-    try:  # saved text compiled against the envelope when it was saved
-        compiled = check(version.text, "routine", ENVELOPE)
-        segments, duration_s = len(compiled.segments), compiled.duration_s
-    except RoutineError:  # only if the envelope has narrowed since
-        segments, duration_s = 0, 0.0
+    # compiled against the envelope when it was saved (migration 0004 for the older ones): never here
     return VersionOut(version=version.version, text=version.text, created_s=version.created_s,
-                      created_by=version.created_by, segments=segments, duration_s=duration_s)
+                      created_by=version.created_by, segments=version.segments or 0,
+                      duration_s=version.duration_s or 0.0)
 
 
 def _out(routine: Routine, db: Session) -> RoutineOut:
@@ -136,9 +157,9 @@ def check_text(body: CheckIn, _who: Principal = Depends(Require(*ANY_ROLE)), db:
     if body.patient_id is not None:
         limits, against = patient_limits(get_patient(db, body.patient_id)), f"patient {body.patient_id}'s limits"
     try:
-        compiled = check(body.text, "routine", limits)
-    except RoutineError as error:
-        return CheckOut(ok=False, errors=routine_errors(error), segments=0, duration_s=0.0, limits=against)
+        compiled = compile_text(body.text, limits)
+    except ApiError as error:
+        return CheckOut(ok=False, errors=error.extra.get("errors", []), segments=0, duration_s=0.0, limits=against)
     return CheckOut(ok=True, errors=[], segments=len(compiled.segments), duration_s=compiled.duration_s, limits=against)
 
 
@@ -150,11 +171,12 @@ def list_routines(_who: Principal = Depends(Require(*ANY_ROLE)), db: Session = D
 @router.post("", response_model=RoutineOut, status_code=status.HTTP_201_CREATED)
 def create_routine(body: RoutineIn, who: Principal = Depends(Require("therapist")),
                    db: Session = Depends(db_session)) -> RoutineOut:
-    compile_text(body.text)
+    compiled = compile_text(body.text)
     _name_taken(db, body.name)
     now = time.time()
     routine = Routine(name=body.name, description=body.description, created_s=now, latest_version=1)
-    routine.versions.append(RoutineVersion(version=1, text=body.text, created_s=now, created_by=who.name))
+    routine.versions.append(RoutineVersion(version=1, text=body.text, created_s=now, created_by=who.name,
+                                           segments=len(compiled.segments), duration_s=compiled.duration_s))
     db.add(routine)
     try:
         db.commit()
@@ -175,7 +197,7 @@ def save_routine(routine_id: int, body: RoutineUpdate, who: Principal = Depends(
                  db: Session = Depends(db_session)) -> RoutineOut:
     """Saves a new version (the previous ones are kept)."""
     routine = get_routine(db, routine_id)
-    compile_text(body.text)
+    compiled = compile_text(body.text)
     if body.name is not None:
         _name_taken(db, body.name, other_than=routine_id)
         routine.name = body.name
@@ -183,7 +205,8 @@ def save_routine(routine_id: int, body: RoutineUpdate, who: Principal = Depends(
         routine.description = body.description
     routine.latest_version += 1
     routine.versions.append(RoutineVersion(version=routine.latest_version, text=body.text, created_s=time.time(),
-                                           created_by=who.name))
+                                           created_by=who.name, segments=len(compiled.segments),
+                                           duration_s=compiled.duration_s))
     try:
         db.commit()
     except IntegrityError:

@@ -90,8 +90,11 @@ def read_run(run_id: int, _who: Principal = Depends(Require(*ANY_ROLE)), db: Ses
     return run_out(get_run(db, run_id))
 
 
-def _control(request: Request, db: Session, who: Principal, run_id: int, command: Any) -> RunOut:
+def _control(request: Request, db: Session, who: Principal, run_id: int, kind: Any) -> RunOut:
+    """A hold / resume / cancel that names the run's job: the gateway refuses it unless that job is
+    the one running, so it never reaches another patient's job."""
     run = get_run(db, run_id)
+    command = kind(job_id=run.job_id)
     verb = command.command
     if run.state in TERMINAL_JOB_STATES:
         raise ApiError(409, f"run {run_id} is {run.state}: there is nothing to {verb}")
@@ -107,19 +110,19 @@ def _control(request: Request, db: Session, who: Principal, run_id: int, command
 @router.post("/{run_id}/hold", response_model=RunOut)
 def hold(run_id: int, request: Request, who: Principal = Depends(Require("therapist")),
          db: Session = Depends(db_session)) -> RunOut:
-    return _control(request, db, who, run_id, Hold())
+    return _control(request, db, who, run_id, Hold)
 
 
 @router.post("/{run_id}/resume", response_model=RunOut)
 def resume(run_id: int, request: Request, who: Principal = Depends(Require("therapist")),
            db: Session = Depends(db_session)) -> RunOut:
-    return _control(request, db, who, run_id, Resume())
+    return _control(request, db, who, run_id, Resume)
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut)
 def cancel(run_id: int, request: Request, who: Principal = Depends(Require("therapist")),
            db: Session = Depends(db_session)) -> RunOut:
-    return _control(request, db, who, run_id, Cancel())
+    return _control(request, db, who, run_id, Cancel)
 
 
 @router.post("/{run_id}/discomfort")
