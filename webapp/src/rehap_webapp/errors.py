@@ -68,6 +68,12 @@ def install_handlers(app: FastAPI) -> None:
         sentence = "; ".join(f"{e['where']}: {e['message']}" for e in errors[:10])
         return JSONResponse({"detail": f"invalid request: {sentence}", "errors": errors}, status_code=422)
 
+    @app.exception_handler(OverflowError)
+    async def _overflow(_request: Request, error: OverflowError) -> JSONResponse:
+        # an id (path, query or body) beyond the database's 64-bit integers: no such thing exists
+        return JSONResponse({"detail": f"invalid request: a number is out of range ({error}); ids are at most "
+                                       f"{2**63 - 1}"}, status_code=422)
+
     @app.exception_handler(OperationalError)
     async def _database_busy(_request: Request, error: OperationalError) -> JSONResponse:
         return JSONResponse({"detail": f"the database could not do this now ({error.orig}); nothing was changed"},

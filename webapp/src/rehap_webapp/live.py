@@ -26,7 +26,7 @@ from typing import Any
 
 from fastapi import APIRouter, Depends, Query, WebSocket, WebSocketDisconnect
 
-from .auth import ANY_ROLE, Principal, Require
+from .auth import ANY_ROLE, Principal, Require, authenticate
 
 __all__ = ["LiveHub", "router"]
 
@@ -103,6 +103,34 @@ class LiveHub:
             client.offer(device_id, item)
 
 
+SIGNED_OUT = 4401  # the close code once the session or token behind a socket no longer holds
+
+
+def _still_signed_in(websocket: WebSocket) -> bool:
+    """The socket's credentials (cookie or Bearer token, as at the handshake) hold now: not logged
+    out, expired, revoked or disabled (a worker thread: it reads the database)."""
+    with websocket.app.state.db.sessions() as db:
+        return authenticate(websocket, db) is not None
+
+
+async def _signed_out(websocket: WebSocket) -> bool:
+    """True (and the socket closed with 4401) if its session or token no longer holds."""
+    if await asyncio.to_thread(_still_signed_in, websocket):
+        return False
+    try:
+        await websocket.close(code=SIGNED_OUT, reason="signed out: the session or token has ended")
+    except RuntimeError:  # already closed
+        pass
+    return True
+
+
+async def _recheck(websocket: WebSocket, interval_s: float) -> None:
+    while True:
+        await asyncio.sleep(interval_s)
+        if await _signed_out(websocket):
+            return
+
+
 def _parse_devices(text: str | None) -> set[str] | None:
     return {d.strip() for d in text.split(",") if d.strip()} if text else None
 
@@ -117,11 +145,14 @@ async def live(websocket: WebSocket, devices: str | None = Query(default=None, m
     client = _Client(websocket, _parse_devices(devices), min(state_hz, settings.ws_max_state_hz))
     hub.clients.add(client)
     sender = asyncio.create_task(client.send_loop())
+    checker = asyncio.create_task(_recheck(websocket, settings.ws_recheck_s))  # logout, expiry, revoke: 4401
     try:
         await websocket.send_text(json.dumps({"topic": "hello", "state_hz": client.state_hz,
                                               "devices": sorted(client.devices) if client.devices else None}))
         while True:
             text = await websocket.receive_text()
+            if await _signed_out(websocket):
+                break
             try:
                 request = json.loads(text)
                 if "state_hz" in request:
@@ -137,6 +168,10 @@ async def live(websocket: WebSocket, devices: str | None = Query(default=None, m
                 client._put({"topic": "error", "detail": f"not understood: {error}"})
     except WebSocketDisconnect:
         pass
+    except RuntimeError:  # the checker closed it while this waited
+        if not checker.done():
+            raise
     finally:
         hub.clients.discard(client)
         sender.cancel()
+        checker.cancel()
