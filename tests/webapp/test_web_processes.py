@@ -120,7 +120,8 @@ def test_rehap_up_starts_everything_prints_the_url_and_the_first_password_once(t
         password = lines[lines.index(next(l for l in lines if "with the password" in l)) + 2].strip()
         url = next(l for l in lines if "console" in l).split()[1]
         assert url.startswith("http://127.0.0.1:")
-        assert "coming" in httpx.get(url).text
+        page = httpx.get(url)  # the console, or the notice that it is not built
+        assert "Rehap" in page.text and (page.status_code == 200 or "make console" in page.text), page.text[:300]
         client = _login(url, "admin", password)
         assert wait_for(lambda: [d["id"] for d in client.get("/api/devices").json()] == ["sim1"], 20)
         up.send_signal(signal.SIGINT)
