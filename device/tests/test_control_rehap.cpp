@@ -147,8 +147,32 @@ TEST(RehapPid, ProportionalAndDerivativeActOnTheError) {
   c.kd_per_deg_s = 0.01f;
   RehapPid pid(c);
   EXPECT_NEAR(pid.update(sample(2.0f, 0.0f, 0.0f), kDt), 0.1f, 1e-6f);
-  // D on (v_ref - v): the link moving up faster than asked brakes.
-  EXPECT_NEAR(pid.update(sample(2.0f, 0.0f, 2.0f, 5.0f), kDt), -0.05f, 1e-6f);
+  // D on (v_ref - v), v the controller's own estimate from the time between
+  // counts (the sample's windowed speed is ignored): the first count after
+  // a long rest says nothing, the next one 0.0125 deg a period later is
+  // 5 deg/s, and the link moving up faster than asked brakes.
+  pid.update(sample(2.0f, 0.0f, 0.0125f, 99.0f), kDt);
+  EXPECT_NEAR(pid.update(sample(2.0f, 0.0f, 0.025f, 99.0f), kDt), 0.05f * 1.975f - 0.05f, 1e-5f);
+  EXPECT_NEAR(pid.speed_estimate_deg_s(), 5.0f, 1e-3f);
+}
+
+TEST(RehapPid, SpeedEstimateIsBoundedBetweenCounts) {
+  RehapPid::Config c = bare(Link::kTibia);
+  c.stuck_time_s = 0.04f;
+  RehapPid pid(c);
+  float meas = 0.0f;
+  pid.update(sample(0.0f, 0.0f, meas), kDt);
+  for (int i = 0; i < 3; ++i) {
+    meas += 0.09f;  // a count every period: 36 deg/s
+    pid.update(sample(0.0f, 0.0f, meas), kDt);
+  }
+  EXPECT_NEAR(pid.speed_estimate_deg_s(), 36.0f, 1e-2f);
+  // No count for 4 periods: it cannot have been faster than a count in 4.
+  for (int i = 0; i < 4; ++i) pid.update(sample(0.0f, 0.0f, meas), kDt);
+  EXPECT_NEAR(pid.speed_estimate_deg_s(), 9.0f, 1e-2f);
+  // No count for stuck_time_s (16 periods): at rest.
+  for (int i = 0; i < 13; ++i) pid.update(sample(0.0f, 0.0f, meas), kDt);
+  EXPECT_FLOAT_EQ(pid.speed_estimate_deg_s(), 0.0f);
 }
 
 TEST(RehapPid, OutputIsClampedToMaxDuty) {

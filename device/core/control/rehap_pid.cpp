@@ -52,6 +52,7 @@ RehapPid::Config RehapPid::femur_defaults() {
   c.stuck_time_s = 0.04f;
   c.stuck_travel_deg = 0.2f;
   c.race_bleed_duty_s = 3.0f;
+  c.restart_margin_duty = 0.05f;
   c.max_duty = 1.0f;
   c.max_slew_duty_s = 8.0f;
   // Falling faster (40 duty/s) helps the knee's lowering jump (2 of the 3
@@ -99,6 +100,20 @@ void RehapPid::configure(const Config& config) {
   creep_by_load_ = is_positive(config.creep_min_duty) && is_positive(inv_stall_torque_);
   creep_lift_load_ = creep_margin * reciprocal_or_zero(config.gravity_lift_gain);
   creep_lower_load_ = creep_margin * reciprocal_or_zero(config.gravity_lower_gain);
+  // Per nominal period, so update() multiplies by dt only off-nominal.
+  const float dt = config.nominal_dt_s;
+  ki_dt_ = config.ki_per_deg_s * dt;
+  breakaway_step_ = config.breakaway_rate_duty_s * dt;
+  race_bleed_step_ = config.race_bleed_duty_s * dt;
+  rise_step_ = config.max_slew_duty_s * dt;
+  fall_step_ = config.max_release_duty_s * dt;
+  catch_ff_ = config.kv_ff_per_deg_s * config.catch_speed_deg_s;
+  deadzone_slope_ = 1.0f - config.deadzone_duty;
+  // Whole periods (rounded up) the encoder must not count for "at rest".
+  const float periods = config.stuck_time_s * reciprocal_or_zero(dt);
+  stuck_periods_ = !lt_f(periods, static_cast<float>(kMaxPeriodsSinceCount))
+                       ? kMaxPeriodsSinceCount
+                       : (is_positive(periods) ? static_cast<uint16_t>(periods + 0.999f) : 0);
   reset();
 }
 
@@ -113,8 +128,15 @@ void RehapPid::reset() {
   catch_sign_ = 0.0f;
   broke_loose_ = false;
   slewing_ = false;
-  stopped_s_ = 0.0f;
+  periods_since_count_ = kMaxPeriodsSinceCount;
+  last_interval_periods_ = kMaxPeriodsSinceCount;
   stopped_travel_deg_ = 0.0f;
+  speed_deg_s_ = 0.0f;
+  last_step_deg_ = 0.0f;
+  counted_from_rest_ = false;
+  last_u_ = 0.0f;
+  breakaway_ratio_[0] = breakaway_ratio_[1] = 0.0f;
+  last_ff_ = 0.0f;
   racing_ = false;
 }
 
@@ -173,14 +195,56 @@ float RehapPid::compensate_deadzone(float u) const {
   if (!is_positive(magnitude)) return 0.0f;
   const float ramp = is_positive(inv_deadzone_ramp_) ? magnitude * inv_deadzone_ramp_ : 1.0f;
   const float lift = config_.deadzone_duty * min_f(ramp, 1.0f);
-  return sign_f(u) * (lift + (1.0f - config_.deadzone_duty) * magnitude);
+  return sign_f(u) * (lift + deadzone_slope_ * magnitude);
+}
+
+// The link's speed from the time between encoder counts: at a count,
+// distance / time since the previous count; between counts, the last step
+// over the time since it bounds the speed from above (the link would have
+// counted by now if it were faster). At 11.1 counts/deg and 10 deg/s a count
+// comes every 3.6 PD periods, so this sees a link break loose or race within
+// one or two counts, where a 20 ms window reads in steps of 4.5 deg/s.
+void RehapPid::estimate_speed(float measured_deg, float dt_s) {
+  counted_from_rest_ = false;
+  if (periods_since_count_ < kMaxPeriodsSinceCount) ++periods_since_count_;
+  if (!(measured_deg == last_measured_deg_)) {
+    last_step_deg_ = measured_deg - last_measured_deg_;
+    last_measured_deg_ = measured_deg;
+    speed_deg_s_ = periods_since_count_ > stuck_periods_
+                       ? 0.0f
+                       : last_step_deg_ / (static_cast<float>(periods_since_count_) * dt_s);
+    counted_from_rest_ = periods_since_count_ > stuck_periods_;
+    last_interval_periods_ = periods_since_count_;
+    periods_since_count_ = 0;
+    stopped_travel_deg_ = 0.0f;
+    return;
+  }
+  // speed = step / (n dt) at the count: the bound step / (k dt) is lower
+  // once k > n. After stuck_time_s without a count the link is at rest.
+  if (periods_since_count_ <= last_interval_periods_ || is_zero(speed_deg_s_)) return;
+  speed_deg_s_ = periods_since_count_ > stuck_periods_
+                     ? 0.0f
+                     : last_step_deg_ / (static_cast<float>(periods_since_count_) * dt_s);
+}
+
+// Stuck again: the integral that makes the drive (rest + integral) reach,
+// in direction sign, restart_margin_duty below what last broke the link
+// loose (unchanged if it already does, or nothing was learnt).
+float RehapPid::restart(float integral, float rest, float sign) const {
+  const float ratio = breakaway_ratio_[lowering_ ? 1 : 0];
+  if (!is_positive(ratio) || !is_positive(config_.restart_margin_duty)) return integral;
+  const float u = min_f(ratio * abs_f(feedforward_), config_.max_duty) - config_.restart_margin_duty;
+  const float short_by = u - (rest + integral) * sign;
+  return is_positive(short_by) ? integral + sign * short_by : integral;
 }
 
 float RehapPid::update(const JointSample& sample, float dt_s) {
   if (!is_positive_finite(dt_s)) dt_s = config_.nominal_dt_s;
+  const bool nominal = bits_of(dt_s) == bits_of(config_.nominal_dt_s);
 
   const float error_deg = sample.reference_deg - sample.measured_deg;
-  const float error_rate_deg_s = sample.reference_deg_s - sample.measured_deg_s;
+  estimate_speed(sample.measured_deg, dt_s);
+  const float speed_deg_s = speed_deg_s_;
 
   // Creeping: the reference is still or slower than the stall monitor can
   // see motion at. The worm holds the leg inside the hold band (duty 0);
@@ -197,17 +261,10 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
     const bool lifting = is_positive(sample.reference_deg_s) == is_positive(load);
     creeping = !lt_f(abs_f(load), lifting ? creep_lift_load_ : creep_lower_load_);
   }
-  // How long the encoder has not counted.
-  if (sample.measured_deg == last_measured_deg_) {
-    stopped_s_ += dt_s;
-    if (is_positive(config_.stuck_travel_deg)) {
-      stopped_travel_deg_ += abs_f(sample.reference_deg_s) * dt_s;
-    }
-  } else {
-    stopped_s_ = 0.0f;
-    stopped_travel_deg_ = 0.0f;
-    last_measured_deg_ = sample.measured_deg;
+  if (periods_since_count_ != 0 && is_positive(config_.stuck_travel_deg)) {
+    stopped_travel_deg_ += abs_f(sample.reference_deg_s) * dt_s;
   }
+  const bool at_rest = periods_since_count_ >= stuck_periods_;
   if (!creeping) {
     catching_ = false;
   } else if (catching_) {
@@ -226,25 +283,40 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
   // Direction of the motion the feed-forward serves, and its speed term.
   float w = 0.0f;
   float speed_ff = 0.0f;
+  float commanded_speed = 0.0f;
   if (!creeping) {
     w = direction(sample.reference_deg_s);
     speed_ff = config_.kv_ff_per_deg_s * sample.reference_deg_s;
+    commanded_speed = abs_f(sample.reference_deg_s);
   } else if (catching_) {
     w = catch_sign_;
-    speed_ff = config_.kv_ff_per_deg_s * config_.catch_speed_deg_s * catch_sign_;
+    speed_ff = catch_ff_ * catch_sign_;
+    commanded_speed = config_.catch_speed_deg_s;
   }
   // A link at rest must first break the worm loose; lowering, that takes
   // more than keeping it moving (the plant's stick-slip: the knee at 60 kg,
   // shank level, starts at 0.19 duty and then runs at 24 deg/s, where 0.12
   // would keep it moving at 2 deg/s).
-  const bool at_rest = !lt_f(stopped_s_, config_.stuck_time_s);
-  const float load = is_zero(w) || !is_positive(inv_stall_torque_) ? 0.0f : cached_load_fraction(sample);
-  lowering_ = !is_zero(w) && !is_zero(load) && is_positive(w) != is_positive(load);
-  gravity_ = is_zero(w) || !is_positive(inv_stall_torque_) ? 0.0f : gravity_feedforward(load, w, at_rest);
-  feedforward_ = speed_ff + config_.ka_ff_per_deg_s2 * sample.reference_deg_s2 + gravity_ + w * config_.coulomb_duty;
+  const bool driven = !is_zero(w) && is_positive(inv_stall_torque_);
+  const float load = driven ? cached_load_fraction(sample) : 0.0f;
+  lowering_ = driven && !is_zero(load) && is_positive(w) != is_positive(load);
+  gravity_ = driven ? gravity_feedforward(load, w, at_rest) : 0.0f;
+  feedforward_ = speed_ff + gravity_ + w * config_.coulomb_duty;
+  if (!is_zero(config_.ka_ff_per_deg_s2)) feedforward_ += config_.ka_ff_per_deg_s2 * sample.reference_deg_s2;
 
+  // Breaking loose: the link counted, from rest, the way the last output
+  // drove it: remember what it took (per direction of the load), so that
+  // the next time it sticks the drive starts again just below it.
+  // As a ratio to the feed-forward (the worm's friction grows with the
+  // load), learnt only where the feed-forward is a real load, and bounded.
+  if (counted_from_rest_ && driven && is_positive(last_step_deg_) == is_positive(last_u_) &&
+      is_positive(last_u_) == is_positive(w) && gt_f(abs_f(last_ff_), kRestartMinFeedforward)) {
+    breakaway_ratio_[lowering_ ? 1 : 0] = min_f(abs_f(last_u_) / abs_f(last_ff_), kRestartMaxRatio);
+  }
+  const float breakaway_step = nominal ? breakaway_step_ : config_.breakaway_rate_duty_s * dt_s;
   float target;
   if (creeping && !catching_) {
+    last_u_ = 0.0f;
     // Close enough, and the worm holds: rest the motor, keep the integral
     // (it is the model's error, needed again at the next burst).
     target = 0.0f;
@@ -267,8 +339,9 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
       // integral never runs ahead of what the motor has been given.
       // Only a link at rest is held by its worm: one that moves (the wrong
       // way: pushed, dragged) is not helped by pushing harder.
-      if (!broke_loose_ && !slewing_ && !lt_f(stopped_s_, config_.stuck_time_s)) {
-        candidate_integral += catch_sign_ * config_.breakaway_rate_duty_s * dt_s;
+      if (!slewing_ && at_rest) {
+        candidate_integral += catch_sign_ * breakaway_step;
+        candidate_integral = restart(candidate_integral, feedforward_, catch_sign_);
       }
       // Lowering, the worm's stiction makes the link jump once loose (the
       // knee: 0 to 20 deg/s within a count): a burst is one impulse, cut
@@ -279,30 +352,33 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
         candidate_integral = integral_duty_;
       }
     } else {
-      proportional = config_.kp_per_deg * error_deg + config_.kd_per_deg_s * error_rate_deg_s;
+      proportional = config_.kp_per_deg * error_deg +
+                     config_.kd_per_deg_s * (sample.reference_deg_s - speed_deg_s);
       // Not while the output is still slewing to its target: the motor has
       // not been given what the integral already asks for.
-      if (!slewing_) candidate_integral += config_.ki_per_deg_s * error_deg * dt_s;
+      if (!slewing_) candidate_integral += (nominal ? ki_dt_ : config_.ki_per_deg_s * dt_s) * error_deg;
       // Stuck while the reference moves on (the worm took more than the
       // model said): break it loose at the breakaway rate, as a burst does.
-      if (!slewing_ && gt_f(stopped_s_, config_.stuck_time_s) &&
+      if (!slewing_ && at_rest &&
           (!is_positive(config_.stuck_travel_deg) || gt_f(stopped_travel_deg_, config_.stuck_travel_deg))) {
-        candidate_integral += w * config_.breakaway_rate_duty_s * dt_s;
+        candidate_integral += w * breakaway_step;
+        candidate_integral = restart(candidate_integral, feedforward_ + proportional, sign_f(w));
       }
     }
     // Racing: the link runs faster than asked, along the motion, by more
     // than race_margin (a feed-forward or a learnt integral too high, most
     // likely just after breaking loose): give the integral back at the
     // race_bleed rate, long before the overspeed monitor (1.2 v_max, 20 ms).
-    const float commanded_speed = creeping ? config_.catch_speed_deg_s : abs_f(sample.reference_deg_s);
-    const bool racing = !is_zero(w) && sign_f(sample.measured_deg_s) == sign_f(w) &&
-                        gt_f(abs_f(sample.measured_deg_s) - commanded_speed, config_.race_margin_deg_s);
-    if (racing) candidate_integral -= sign_f(w) * config_.race_bleed_duty_s * dt_s;
+    const bool racing = !is_zero(w) && sign_f(speed_deg_s) == sign_f(w) &&
+                        gt_f(abs_f(speed_deg_s) - commanded_speed, config_.race_margin_deg_s);
+    if (racing) candidate_integral -= sign_f(w) * (nominal ? race_bleed_step_ : config_.race_bleed_duty_s * dt_s);
     racing_ = racing && lowering_;
     candidate_integral = clamp_f(candidate_integral, -config_.integral_limit_duty, config_.integral_limit_duty);
     // Racing while lowering: the worm's stiction let go (the knee jumps from
     // rest to 20 deg/s within a count) and only cutting the drive stops it
     // in time: the worm brakes the link within a few milliseconds.
+    last_u_ = feedforward_ + proportional + candidate_integral;
+    last_ff_ = feedforward_;
     const float unclamped = racing_ ? 0.0f
                             : catching_ || !creeping ? compensate_deadzone(feedforward_ + proportional + candidate_integral)
                                                      : 0.0f;
@@ -321,8 +397,8 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
   // Slew limit: the gearbox and the patient see no step in torque.
   // Towards zero it may fall faster (max_release_duty_s): less torque is
   // never a shock, and the worm holds the leg.
-  const float rise = config_.max_slew_duty_s * dt_s;
-  const float fall = config_.max_release_duty_s * dt_s;
+  const float rise = nominal ? rise_step_ : config_.max_slew_duty_s * dt_s;
+  const float fall = nominal ? fall_step_ : config_.max_release_duty_s * dt_s;
   const float up = is_negative(last_duty_) ? fall : rise;
   const float down = is_positive(last_duty_) ? fall : rise;
   const float duty = clamp_f(target, last_duty_ - down, last_duty_ + up);
@@ -330,5 +406,6 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
   last_duty_ = duty;
   return duty;
 }
+
 
 }  // namespace rehap::control

@@ -50,6 +50,23 @@
 // breakaway does (the travel keeps a slow but moving link from ramping
 // between two counts).
 //
+// Speed (estimate_speed()): from the time between encoder counts, not the
+// device's 20 ms window (which reads in steps of 4.5 deg/s at 11.1
+// counts/deg): at a count, its step over the time since the previous one;
+// between counts, the last step over the time since it bounds the speed
+// from above; no count for stuck_time_s reads 0. The D term, the race test and "at rest" (no count for
+// stuck_time_s) use it; the supervisor keeps its own estimate.
+//
+// Restart after sticking: the drive (before the dead zone) that last broke
+// the link loose from rest, as a ratio to its feed-forward (the worm's
+// friction grows with the load; learnt where the feed-forward is >= 0.1,
+// bounded to 1.5, per direction of the load), is remembered; when the link
+// sticks again (a burst, or the stuck ramp), the integral jumps so the
+// drive starts restart_margin_duty below that and ramps from there. The
+// heavy knee breaks loose at ~0.66 duty, runs at 8 deg/s, the race bleed
+// brings it back to a stop at ~0.56, and ramping from there at 0.6 duty/s
+// did not restart it within the stall monitor's 200 ms.
+//
 // Cost: the leg model's two cosines are most of a period's soft-float work,
 // and the angles move at most 0.075 deg per PD period, so the holding torque
 // is re-evaluated only when either angle has moved more than
@@ -96,6 +113,7 @@ class RehapPid final : public Controller {
     float race_bleed_duty_s;  // ... at this rate
     float stuck_time_s;       // moving reference, no count for this long: ramp as at breakaway
     float stuck_travel_deg;   // ... while the reference moved this far (two counts and more)
+    float restart_margin_duty;  // stuck again: start the ramp this far below the last breakaway (0: off)
     float max_duty;
     float max_slew_duty_s;
     float max_release_duty_s;  // |duty| may fall this fast (towards zero)
@@ -103,6 +121,10 @@ class RehapPid final : public Controller {
   };
 
   static constexpr float kGravityRefreshDeg = 0.25f;
+  // The restart after sticking (update()): learnt where the feed-forward is
+  // at least this, and never more than this times it.
+  static constexpr float kRestartMinFeedforward = 0.1f;
+  static constexpr float kRestartMaxRatio = 1.5f;
 
   static Config femur_defaults();
   static Config tibia_defaults();
@@ -128,6 +150,7 @@ class RehapPid final : public Controller {
   float feedforward_duty() const { return feedforward_; }
   float gravity_duty() const { return gravity_; }
   float integral_duty() const { return integral_duty_; }
+  float speed_estimate_deg_s() const { return speed_deg_s_; }
   bool saturated() const { return saturated_; }
 
   // The gravity feed-forward alone, as a duty (exposed for tests).
@@ -139,6 +162,12 @@ class RehapPid final : public Controller {
   float gravity_feedforward(float load, float w, bool breaking_loose) const;
   float load_fraction(float femur_deg, float tibia_deg) const;
   float cached_load_fraction(const JointSample& sample);
+  void estimate_speed(float measured_deg, float dt_s);
+  float restart(float integral, float rest, float sign) const;
+
+  // No count for this long (1 s): the speed is 0 and "since the last count"
+  // saturates here.
+  static constexpr uint16_t kMaxPeriodsSinceCount = 400;
 
   Config config_;
   float inv_stall_torque_ = 0.0f;
@@ -161,8 +190,25 @@ class RehapPid final : public Controller {
   float catch_sign_ = 0.0f;
   bool broke_loose_ = false;
   bool slewing_ = false;
-  float stopped_s_ = 0.0f;
-  float stopped_travel_deg_ = 0.0f;  // how far the reference moved meanwhile
+  // Per nominal period (configure()).
+  float ki_dt_ = 0.0f;
+  float breakaway_step_ = 0.0f;
+  float race_bleed_step_ = 0.0f;
+  float rise_step_ = 0.0f;
+  float fall_step_ = 0.0f;
+  float catch_ff_ = 0.0f;
+  float deadzone_slope_ = 1.0f;
+  uint16_t stuck_periods_ = 0;
+  // The speed estimate (estimate_speed()).
+  uint16_t periods_since_count_ = kMaxPeriodsSinceCount;
+  uint16_t last_interval_periods_ = kMaxPeriodsSinceCount;  // periods between the last two counts
+  float last_step_deg_ = 0.0f;  // the last count's step
+  float speed_deg_s_ = 0.0f;
+  bool counted_from_rest_ = false;  // this period's count ended a rest
+  float last_u_ = 0.0f;             // the last drive before the dead zone
+  float last_ff_ = 0.0f;            // ... and its feed-forward
+  float breakaway_ratio_[2] = {0.0f, 0.0f};  // drive / feed-forward that broke it loose: lifting, lowering
+  float stopped_travel_deg_ = 0.0f;  // how far the reference moved since the last count
   bool lowering_ = false;
   bool racing_ = false;
   float last_measured_deg_ = 0.0f;
