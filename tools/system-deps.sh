@@ -10,6 +10,8 @@ packages=(
   gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-newlib qemu-system-arm  # firmware-check, bench
   iproute2 util-linux                                # tools/loopback-only (ip, unshare)
 )
+# Extra packages by flag: .ci/run sets REHAP_EXTRA_PACKAGES=chromium so CI always has the
+# browser the console's tests drive (tests/console/); without it `make test` skips them, saying so.
 [ "${REHAP_EXTRA_PACKAGES:-}" ] && read -r -a extra <<< "$REHAP_EXTRA_PACKAGES" && packages+=("${extra[@]}")
 
 missing=()

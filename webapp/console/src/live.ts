@@ -10,6 +10,7 @@ let retry = 0;
 let timer: number | undefined;
 let open = false;
 export const latest: { state: LiveMessage | null; job: LiveMessage | null } = { state: null, job: null };
+(window as any).__rehapLive = latest;  // for the browser tests
 
 export function onLive(listener: Listener): () => void {
   listeners.add(listener);

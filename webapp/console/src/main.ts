@@ -50,11 +50,13 @@ export async function signedIn(me: Me, csrf: string): Promise<void> {
   setCsrf(csrf);
   session.me = me;
   try { setLanguage((await get<{ language: Language }>("/api/auth/me/preferences")).language); } catch { /* default */ }
-  location.hash = "#/editor";
-  await render();
+  if (location.hash === "#/editor") await render(); else location.hash = "#/editor";  // hashchange renders
 }
 
+let generation = 0;  // a render superseded by a newer one (e.g. two hash changes) drops its page
+
 async function render(): Promise<void> {
+  const mine = ++generation;
   if (typeof cleanup === "function") cleanup();
   cleanup = undefined;
   window.clearInterval(refreshTimer);
@@ -77,7 +79,12 @@ async function render(): Promise<void> {
   root.append(header(route[2]), main, estopButton(), h("div", { id: "toasts" }));
   follow(session.device);
   refreshTimer = window.setInterval(() => { refreshDevices().then(updateDeviceSelect).catch(() => {}); }, 3000);
-  cleanup = await route[1](main, params);
+  const close = await route[1](main, params);
+  if (mine !== generation) {
+    if (typeof close === "function") close();
+    return;
+  }
+  cleanup = close;
 }
 
 function updateDeviceSelect(): void {

@@ -39,9 +39,9 @@ export function capturePanel(box: HTMLElement, context: EditorContext): () => vo
                                 max: String(limits.max_deg), step: "0.5", value: String(limits.min_deg), "aria-label": t(link) });
     sliders[link] = slider;
     readouts[link] = h("span", { class: "readout", id: `capture-${link}-readout` });
-    slider.addEventListener("pointerdown", (e) => { slider.setPointerCapture?.(e.pointerId); begin(link); });
+    slider.addEventListener("pointerdown", () => begin(link));
     slider.addEventListener("keydown", (e) => { if (e.key.startsWith("Arrow") || e.key === "PageUp" || e.key === "PageDown") begin(link); });
-    for (const name of ["pointerup", "pointercancel", "lostpointercapture", "keyup", "blur"]) slider.addEventListener(name, end);
+    for (const name of ["keyup", "blur"]) slider.addEventListener(name, end);
     slider.addEventListener("input", () => { if (held === link) jog(link, Number(slider.value)); });
     return h("div", { class: "capture-row" }, h("label", { for: slider.id }, t(link)), slider, readouts[link]);
   });
@@ -107,6 +107,8 @@ export function capturePanel(box: HTMLElement, context: EditorContext): () => vo
   document.addEventListener("visibilitychange", hidden);
   window.addEventListener("pagehide", end);
   window.addEventListener("blur", end);
+  window.addEventListener("pointerup", end);  // wherever the finger or mouse is let go
+  window.addEventListener("pointercancel", end);
 
   record.onclick = async () => {
     const state = latest.state;
@@ -126,5 +128,7 @@ export function capturePanel(box: HTMLElement, context: EditorContext): () => vo
     document.removeEventListener("visibilitychange", hidden);
     window.removeEventListener("pagehide", end);
     window.removeEventListener("blur", end);
+    window.removeEventListener("pointerup", end);
+    window.removeEventListener("pointercancel", end);
   };
 }

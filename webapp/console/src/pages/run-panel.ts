@@ -41,6 +41,9 @@ export function runPanel(box: HTMLElement, context: EditorContext): () => void {
   let poll: number | undefined;
 
   const show = (s: { state: string; progress: number; remaining_s?: number | null }) => {
+    // a slow answer (e.g. the cancel POST's) must not undo a final state the live socket already gave
+    if (run && FINAL.has(state.dataset.state ?? "") && state.dataset.run === String(run.id) && !FINAL.has(s.state)) return;
+    if (run) state.dataset.run = String(run.id);
     const pct = Math.round(Math.min(1, Math.max(0, s.progress)) * 100);
     bar.style.width = `${pct}%`;
     progress.setAttribute("aria-valuenow", String(pct));
@@ -82,7 +85,10 @@ export function runPanel(box: HTMLElement, context: EditorContext): () => void {
     if (!device) return toast(t("need_device"), "error");
     if (!session.patient) return toast(t("need_patient"), "error");
     if (!r.id || r.dirty) return toast(t("save_before_run"), "error");
-    if (!r.ok) return toast(t("fix_before_run"), "error");
+    if (!r.ok) {  // the check as you type may not have answered yet: ask now
+      const check = await post<any>("/api/routines/check", { text: context.view.state.doc.toString(), patient_id: session.patient });
+      if (!check.ok) return toast(t("fix_before_run"), "error");
+    }
     start.disabled = true;
     try {
       attach(await post<any>(`/api/devices/${encodeURIComponent(device)}/runs`, {
