@@ -98,6 +98,7 @@ export function historyPlot(el: HTMLElement, sessions: number[], femur: (number 
     ...sized(el, height),
     scales: { x: { time: false } },
     axes: [{ label: t("session"), incrs: [1, 2, 5, 10, 20, 50] }, { label: "°" }],
+    legend: { live: false },
     series: [{ label: t("session") },
              line(t("max_reached", { link: t("femur_short") }), COLORS.femur),
              line(t("max_reached", { link: t("tibia_short") }), COLORS.tibia)],

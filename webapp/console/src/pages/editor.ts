@@ -119,9 +119,9 @@ export async function editorPage(main: HTMLElement, [id]: string[]): Promise<() 
   const panelBox = h("div", { class: "panel" });
   const aside = h("aside", { class: "side card" }, h("label", { class: "patient-pick" }, t("patient"), patientSelect), tabs, panelBox);
   main.append(h("div", { class: "editor-grid" },
-    h("section", { class: "editor-col" }, toolbar, editorBox, h("div", { class: "statusbar" }, status, duration),
-      h("div", { class: "card plot-card" }, h("h3", {}, t("live_plot")), plotBox)),
-    aside));
+    h("section", { class: "editor-col" }, toolbar, editorBox, h("div", { class: "statusbar" }, status, duration)),
+    aside,
+    h("div", { class: "card plot-card" }, h("h3", {}, t("live_plot")), plotBox)));
 
   const plot = new LivePlot(plotBox);
   const offLive = onLive((m) => { if (m.topic === "state") plot.push(m); });
