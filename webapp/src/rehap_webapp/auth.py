@@ -197,39 +197,76 @@ def _same_origin(request: HTTPConnection) -> bool:
 
 
 class Throttle:
-    """Failed logins per key (user name, client address) in a sliding window;
-    a key with too many is locked out for a while. In memory: a restart
+    """Failed logins in a sliding window, per key, each key with its own limit;
+    a key that reaches its limit is locked out for a while. The login keys are
+    the user at the client address (a low limit: someone guessing one
+    account) and the address alone (a high one: spraying many accounts), so
+    nobody can lock a known user out from elsewhere, and a burst of wrong
+    passwords for one user does not lock the other users behind the same
+    address (under `rehap up` every browser is 127.0.0.1). An attempt counts
+    from the moment it starts (begin), so concurrent guesses cannot all slip
+    in before the first failure is recorded. In memory, bounded: a restart
     forgets, which only ever unlocks."""
+
+    MAX_KEYS = 10_000
 
     def __init__(self, max_failures: int, window_s: float, lockout_s: float) -> None:
         self.max_failures = max_failures
         self.window_s = window_s
         self.lockout_s = lockout_s
         self._failures: dict[str, deque[float]] = defaultdict(deque)
+        self._pending: dict[str, int] = defaultdict(int)
         self._locked_until: dict[str, float] = {}
         self._lock = threading.Lock()
 
-    def retry_after_s(self, *keys: str) -> float:
-        """Seconds until these keys may try again (0 = now)."""
-        now = time.monotonic()
-        with self._lock:
-            return max([self._locked_until.get(k, 0.0) - now for k in keys] + [0.0])
+    def _recent(self, key: str, now: float) -> int:
+        failures = self._failures.get(key)
+        if failures is None:
+            return 0
+        while failures and failures[0] < now - self.window_s:
+            failures.popleft()
+        return len(failures)
 
-    def failed(self, *keys: str) -> None:
+    def begin(self, limits: dict[str, int]) -> float:
+        """Starts an attempt for these keys (key -> its limit). Returns 0 and
+        counts the attempt as pending, or the seconds until a locked key may
+        try again (nothing counted)."""
         now = time.monotonic()
         with self._lock:
-            for key in keys:
-                failures = self._failures[key]
-                failures.append(now)
-                while failures and failures[0] < now - self.window_s:
-                    failures.popleft()
-                if len(failures) >= self.max_failures:
-                    self._locked_until[key] = now + self.lockout_s
-                    failures.clear()
+            wait = max([self._locked_until.get(k, 0.0) - now for k in limits] + [0.0])
+            if wait == 0.0:
+                full = [k for k, limit in limits.items() if self._recent(k, now) + self._pending[k] >= limit]
+                if full:  # the attempts in flight would reach the limit: wait for them
+                    return 1.0
+                for key in limits:
+                    self._pending[key] += 1
+            return wait
+
+    def end(self, limits: dict[str, int], failed: bool) -> None:
+        """Ends an attempt begun with the same keys."""
+        now = time.monotonic()
+        with self._lock:
+            for key, limit in limits.items():
+                self._pending[key] -= 1
+                if self._pending[key] <= 0:
+                    self._pending.pop(key, None)
+                if failed:
+                    self._failures[key].append(now)
+                    if self._recent(key, now) >= limit:
+                        self._locked_until[key] = now + self.lockout_s
+                        self._failures[key].clear()
+            if len(self._failures) + len(self._locked_until) > self.MAX_KEYS:
+                self._prune(now)
 
     def succeeded(self, key: str) -> None:
         with self._lock:
             self._failures.pop(key, None)
+
+    def _prune(self, now: float) -> None:
+        for key in [k for k, until in self._locked_until.items() if until <= now]:
+            del self._locked_until[key]
+        for key in [k for k in self._failures if self._recent(k, now) == 0]:
+            del self._failures[key]
 
 
 def check_login(db: Session, username: str, password: str) -> User | None:

@@ -63,19 +63,29 @@ def _info(token: ApiToken) -> dict:
     return TokenInfo.model_validate(token, from_attributes=True).model_dump()
 
 
+# An address may fail this many times the per-user limit before it is locked
+# out as a whole (many accounts sprayed from one place).
+ADDRESS_FAILURES_PER_USER_LIMIT = 10
+
+
 @router.post("/login", response_model=LoginReply)
 def login(body: Login, request: Request, response: Response, db: Session = Depends(db_session)) -> LoginReply:
     settings = request.app.state.settings
     throttle = request.app.state.throttle
-    keys = (f"user:{body.username}", f"addr:{request.client.host if request.client else '?'}")
-    wait = throttle.retry_after_s(*keys)
+    address = request.client.host if request.client else "?"
+    limits = {f"user:{body.username}@{address}": throttle.max_failures,
+              f"addr:{address}": throttle.max_failures * ADDRESS_FAILURES_PER_USER_LIMIT}
+    wait = throttle.begin(limits)
     if wait > 0:
-        raise ApiError(429, f"too many failed logins; try again in {wait:.0f} s", retry_after_s=round(wait))
-    user = check_login(db, body.username, body.password)
+        raise ApiError(429, f"too many failed logins; try again in {wait:.0f} s", retry_after_s=max(1, round(wait)))
+    user = None
+    try:
+        user = check_login(db, body.username, body.password)
+    finally:
+        throttle.end(limits, failed=user is None)
     if user is None:
-        throttle.failed(*keys)
         raise ApiError(401, "wrong user name or password")
-    throttle.succeeded(keys[0])
+    throttle.succeeded(next(iter(limits)))
     secret, csrf = new_secret(), new_secret()
     now = time.time()
     expires = now + settings.session_hours * 3600.0
