@@ -104,7 +104,7 @@ def console(tmp_path_factory) -> Iterator[Console]:
     c.close()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")  # not session: a live sync Playwright leaves its loop "running", and every later asyncio.run() in the session fails
 def browser() -> Iterator[Any]:
     path = chromium_path()
     if path is None:
