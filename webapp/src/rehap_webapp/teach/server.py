@@ -133,7 +133,7 @@ class TeachServer:
             import viser
             from viser import _messages
 
-            # Never the default 0.0.0.0, and port 0: the OS picks a free one (get_port() reads it back).
+            # Never viser's all-interfaces default host, and port 0: the OS picks a free one (get_port() reads it back).
             server = viser.ViserServer(host="127.0.0.1", port=0, label="Rehap teach mode", verbose=False)
             # viser honours a client's share-tunnel request even with the button hidden:
             # take its handlers out, and make the method itself refuse.
