@@ -1,0 +1,332 @@
+"""Scale benchmark (issue 8 part 5): N simulated devices with their gateways running routines at once,
+one webapp, one Zenoh router, and N browser-like clients (a WebSocket on /api/live at 10 Hz each plus
+the console's REST calls), all on this machine. It prints figures and gates nothing.
+
+    .venv/bin/python bench/scale/run.py [--devices 20] [--seconds 60] [--plain-router]
+
+Layout (deploy/): one Zenoh router, the shipped deploy/zenoh/router.json5 (user/password, access
+control) on 127.0.0.1 unless --plain-router; every gateway and the webapp are its clients
+(`rehap gateway --zenoh-mode client`), as in docker-compose.yml. Each device is `rehap-sim --tcp`.
+
+Per browser i (signed in as its own therapist, session cookie and Origin like the console): a
+WebSocket watching device i at --hz, a run of a long routine started through the API, and every
+second the run panel's poll of its run plus, at random, the other pages' calls (MIX). After the
+measured window the runs are cancelled through the API and everything is stopped; then
+
+- CPU and RSS per component kind come from /proc over the window;
+- telemetry loss compares, per run, the device's reports as its gateway recorded them (the
+  gateway's seq numbers for the job, and the device's 10 ms report clock for reports lost on the
+  serial link) with what the webapp's recorder stored for that run, and what each WebSocket
+  client received with what it asked for (--hz over the window).
+
+bench/scale/README.md says what the figures mean; docs/SCALE.md has the measured ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import random
+import secrets
+import signal
+import sqlite3
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "webapp"))
+from load import LiveStats, browser_headers, latency_lines, live_client, sign_in, timed  # noqa: E402
+from stack import (Processes, add_users, find_sim, free_port, sim_address, start_gateway,  # noqa: E402
+                   start_router, start_sim, start_webapp, webapp_url)
+
+from proc_stats import ProcSampler  # noqa: E402
+
+PASSWORD_ENV = "REHAP_ZENOH_PASSWORD"  # rehap_gateway.api.zenoh_config's (not imported: that imports zenoh)
+REPORT_PERIOD_US = 10_000  # the device's state reports, 100 Hz (device/PROTOCOL.md, report_rate_hz)
+WARMUP_S = 3.0  # after the runs start, before the window: every run is past its start
+# A long routine of small slow cycles, 1 h. On today's device build the paper controller follows it
+# without a fault (bench/scale/README.md: most larger moves trip the stall monitor on the default plant).
+ROUTINE = "; scale benchmark: small hip and knee cycles\nrepeat 450\n t3a3b3\n d1\n t3a1b1\n d1\nend\n"
+# The console's calls besides the run panel's 1 Hz poll of its run: (probability per second, label).
+MIX = [(0.5, "GET /api/devices"), (0.2, "GET /api/devices/{device}"), (0.1, "GET /api/patients"),
+       (0.1, "GET /api/routines"), (0.1, "POST /api/routines/check"), (0.1, "GET /api/runs?patient_id"),
+       (0.05, "GET /api/runs/{run}/report"), (0.05, "GET /api/runs/{run}/telemetry?max_points=500"),
+       (0.05, "GET /api/auth/me")]
+
+
+@dataclass
+class Browser:
+    index: int
+    device: str
+    username: str
+    password: str
+    client: httpx.AsyncClient | None = None
+    patient_id: int = 0
+    run_id: int = 0
+    live: LiveStats | None = None
+
+
+@dataclass
+class Outcome:
+    started: float = 0.0
+    ended: float = 0.0
+    latencies: dict[str, list[float]] = field(default_factory=dict)
+    start_latencies: dict[str, list[float]] = field(default_factory=dict)
+    browsers: list[Browser] = field(default_factory=list)
+    runs: dict[int, dict] = field(default_factory=dict)  # run id -> the webapp's run at the end
+    errors: list[str] = field(default_factory=list)
+
+
+def request_for(label: str, b: Browser, routine_id: int) -> tuple[str, str, object]:
+    method, path = label.split(" ", 1)
+    path = path.format(device=b.device, run=b.run_id)
+    if path == "/api/runs?patient_id":
+        path = f"/api/runs?patient_id={b.patient_id}&limit=30"
+    body = {"text": ROUTINE} if path == "/api/routines/check" else None
+    return method, path, body
+
+
+async def browse(b: Browser, routine_id: int, out: Outcome, stop: asyncio.Event) -> None:
+    """The browser's REST calls, open loop: each at its own time, whether or not the last one answered."""
+    rng = random.Random(b.index)
+    pending: set[asyncio.Task] = set()
+    tick = time.monotonic() + rng.random()
+
+    async def one(label: str, delay: float) -> None:
+        await asyncio.sleep(delay)
+        method, path, body = request_for(label, b, routine_id)
+        try:
+            await timed(b.client, out.latencies, label, method, path, body)
+        except Exception as error:  # counted and shown, never hidden
+            out.errors.append(f"{label}: {error}")
+
+    while not stop.is_set():
+        await asyncio.sleep(max(0.0, tick - time.monotonic()))
+        if stop.is_set():
+            break
+        labels = ["GET /api/runs/{run}"] + [label for p, label in MIX if rng.random() < p]
+        for label in labels:
+            task = asyncio.create_task(one(label, rng.random() * 0.9))
+            pending.add(task)
+            task.add_done_callback(pending.discard)
+        tick += 1.0
+    await asyncio.gather(*pending)
+
+
+async def wait_until(predicate, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not await predicate():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"timed out after {timeout_s:g} s waiting for {what}")
+        await asyncio.sleep(0.5)
+
+
+async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
+                procs: Processes, sampler: ProcSampler) -> Outcome:
+    out = Outcome(browsers=browsers)
+    limits = httpx.Limits(max_connections=50, max_keepalive_connections=20)
+    try:
+        for b in browsers:
+            b.client = httpx.AsyncClient(base_url=url, timeout=60, limits=limits)
+            await sign_in(b.client, b.username, b.password)
+            reply = await timed(b.client, {}, "", "POST", "/api/patients",
+                                {"name": f"Patient {b.index}", "height_m": 1.65, "weight_kg": 60.0, "side": "left"},
+                                (201,))
+            b.patient_id = reply.json()["id"]
+        first = browsers[0].client
+        routine = await timed(first, {}, "", "POST", "/api/routines", {"name": "scale", "text": ROUTINE}, (201,))
+        routine_id = routine.json()["id"]
+        devices = {b.device for b in browsers}
+
+        async def all_present() -> bool:
+            procs.check_alive()
+            seen = {d["id"] for d in (await first.get("/api/devices")).json()
+                    if d["present"] and d["state"] in ("idle", "locked")}
+            return devices <= seen
+
+        await wait_until(all_present, 180, f"all {len(devices)} devices present and idle")
+        stop_live = asyncio.Event()
+        live_tasks = []
+        for b in browsers:  # one after another, as browsers open the console
+            b.live = LiveStats(device=b.device)
+            live_tasks.append(asyncio.create_task(live_client(url, b.live, stop_live, args.hz, browser_headers(b.client))))
+            await asyncio.sleep(0.05)
+
+        async def all_connected() -> bool:
+            for task in live_tasks:
+                if task.done():
+                    task.result()  # raises what went wrong
+            return all(b.live.connected.is_set() for b in browsers)
+
+        await wait_until(all_connected, 60, "every WebSocket's hello")
+        for b in browsers:
+            body = {"routine_id": routine_id, "patient_id": b.patient_id, "controller": "paper",
+                    "resistance_sensitivity": 0.0}
+            run = await timed(b.client, out.start_latencies, "POST /api/devices/{device}/runs", "POST",
+                              f"/api/devices/{b.device}/runs", body, (201,))
+            b.run_id = run.json()["id"]
+        await asyncio.sleep(WARMUP_S)
+        stop_rest = asyncio.Event()
+        sampler.mark()
+        out.started = time.monotonic()
+        rest = [asyncio.create_task(browse(b, routine_id, out, stop_rest)) for b in browsers]
+        while time.monotonic() - out.started < args.seconds:
+            await asyncio.sleep(min(5.0, args.seconds - (time.monotonic() - out.started)))
+            sampler.sample()
+            procs.check_alive()
+        out.ended = time.monotonic()
+        sampler.mark()
+        stop_rest.set()
+        await asyncio.gather(*rest)
+        stop_live.set()
+        await asyncio.gather(*live_tasks)
+        for b in browsers:  # the therapists stop their runs
+            await timed(b.client, out.start_latencies, "POST /api/runs/{run}/cancel", "POST",
+                        f"/api/runs/{b.run_id}/cancel", None, (200, 409))
+
+        async def all_final() -> bool:
+            for b in browsers:
+                out.runs[b.run_id] = (await b.client.get(f"/api/runs/{b.run_id}")).json()
+            return all(r["state"] in ("completed", "cancelled", "failed", "interrupted") for r in out.runs.values())
+
+        await wait_until(all_final, 60, "every run to end")
+        await asyncio.sleep(2.0)  # the recorder's last batch (it writes every 100 ms)
+    finally:
+        for b in browsers:
+            if b.client is not None:
+                await b.client.aclose()
+    return out
+
+
+# ---------------------------------------------------------------------- telemetry loss
+
+
+@dataclass
+class Loss:
+    device: str
+    run_state: str
+    gateway_records: int
+    webapp_records: int
+    missing_in_webapp: int
+    extra_in_webapp: int
+    serial_lost_reports: int  # state reports the gateway never got (holes in the device's 10 ms clock)
+    gaps_declared: int
+
+
+def telemetry_loss(workdir: Path, web_db: Path, out: Outcome) -> list[Loss]:
+    losses = []
+    with sqlite3.connect(f"file:{web_db}?mode=ro", uri=True) as web:
+        for b in out.browsers:
+            run = out.runs[b.run_id]
+            stored = {row[0] for row in web.execute("SELECT seq FROM run_records WHERE run_id = ?", (b.run_id,))}
+            gaps = json.loads(web.execute("SELECT gaps FROM runs WHERE id = ?", (b.run_id,)).fetchone()[0] or "[]")
+            with sqlite3.connect(f"file:{workdir / f'gateway-{b.device}.sqlite3'}?mode=ro", uri=True) as gw:
+                rows = gw.execute("SELECT seq, topic, payload FROM records WHERE job_id = ? ORDER BY seq",
+                                  (run["job_id"],)).fetchall()
+            recorded = {seq for seq, _, _ in rows}
+            clock = [json.loads(payload)["device_time_us"] for _, topic, payload in rows if topic == "state"]
+            lost = sum(max(0, round((later - earlier) / REPORT_PERIOD_US) - 1) for earlier, later in zip(clock, clock[1:]))
+            losses.append(Loss(b.device, run["state"], len(recorded), len(stored), len(recorded - stored),
+                               len(stored - recorded), lost, len(gaps)))
+    return losses
+
+
+# ---------------------------------------------------------------------- report
+
+
+def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, losses: list[Loss]) -> None:
+    window = out.ended - out.started
+    print(f"\nScale benchmark: {args.devices} devices + gateways, 1 webapp, 1 Zenoh router "
+          f"({'plain' if args.plain_router else 'deploy/zenoh/router.json5: user/password + access control'}), "
+          f"{len(out.browsers)} browsers (WebSocket at {args.hz:g} Hz + REST); window {window:.1f} s; "
+          f"{os.cpu_count()} cores")
+    print("\n".join(sampler.table()))
+    print(f"\nAPI latency (REST mix, {sum(len(v) for v in out.latencies.values())} requests, "
+          f"{sum(len(v) for v in out.latencies.values()) / window:.1f}/s, open loop, {len(out.errors)} errors)")
+    print("\n".join(latency_lines(out.latencies)))
+    print("  not in the mix (once per run):")
+    print("\n".join(latency_lines(out.start_latencies)[:-1]))
+    for error in out.errors[:5]:
+        print(f"  error: {error}")
+
+    print("\nTelemetry loss per run (goal 0)")
+    print(f"  {'device':10s} {'run':10s} {'gateway':>8s} {'webapp':>8s} {'missing':>8s} {'extra':>6s} "
+          f"{'serial':>7s} {'gaps':>5s}")
+    for loss in losses:
+        print(f"  {loss.device:10s} {loss.run_state:10s} {loss.gateway_records:8d} {loss.webapp_records:8d} "
+              f"{loss.missing_in_webapp:8d} {loss.extra_in_webapp:6d} {loss.serial_lost_reports:7d} "
+              f"{loss.gaps_declared:5d}")
+    print(f"  {'all':10s} {'':10s} {sum(l.gateway_records for l in losses):8d} "
+          f"{sum(l.webapp_records for l in losses):8d} {sum(l.missing_in_webapp for l in losses):8d} "
+          f"{sum(l.extra_in_webapp for l in losses):6d} {sum(l.serial_lost_reports for l in losses):7d} "
+          f"{sum(l.gaps_declared for l in losses):5d}")
+    print("  gateway: the job's records in the gateway's recording; webapp: stored for the run; missing: in the "
+          "first, not the second; serial: state reports lost between device and gateway (device clock holes)")
+
+    expected = args.hz * window
+    print(f"\nWebSocket /api/live, each client one device at {args.hz:g} Hz: expected {expected:.0f} state "
+          f"messages per client over the window")
+    worst_gap, received = 0.0, []
+    for b in out.browsers:
+        states = b.live.states_between(out.started, out.ended)
+        received.append(len(states))
+        times = [t for t, _, _ in states]
+        worst_gap = max([worst_gap, *(later - earlier for earlier, later in zip(times, times[1:]))])
+    print(f"  received per client: min {min(received)}, mean {sum(received) / len(received):.1f}, max {max(received)} "
+          f"({100 * sum(received) / (expected * len(received)):.1f} % of expected); longest silence "
+          f"{worst_gap * 1000:.0f} ms (period {1000 / args.hz:.0f} ms)")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--devices", type=int, default=20, help="devices, gateways and browsers (default 20)")
+    parser.add_argument("--seconds", type=float, default=60.0, help="the measured window (default 60)")
+    parser.add_argument("--hz", type=float, default=10.0, help="each WebSocket's state rate (default 10)")
+    parser.add_argument("--plain-router", action="store_true", help="a router without authentication and access control")
+    parser.add_argument("--workdir", help="databases and logs (default: a new temporary directory, kept)")
+    args = parser.parse_args()
+    workdir = Path(args.workdir or tempfile.mkdtemp(prefix="rehap-bench-scale-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    devices = [f"sim{i + 1:02d}" for i in range(args.devices)]
+    web_db = workdir / "webapp.sqlite3"
+    browsers = [Browser(i, device, f"therapist{i + 1:02d}", secrets.token_urlsafe(12)) for i, device in enumerate(devices)]
+    add_users(f"sqlite:///{web_db}", {b.username: ("therapist", b.password) for b in browsers})
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    zenoh_users = {f"gateway-{d}": secrets.token_hex(12) for d in devices}
+    webapp_zenoh = secrets.token_hex(12)
+
+    def on_signal(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_signal)
+    print(f"workdir {workdir}", flush=True)
+    with Processes(workdir) as procs:
+        router = start_router(procs, endpoint, None if args.plain_router else zenoh_users, webapp_zenoh)
+        if router.first_line(60) != "ready":
+            raise RuntimeError(f"the router did not start; see {router.log}")
+        sim = find_sim()
+        sims = [start_sim(procs, f"sim-{d}", sim) for d in devices]
+        for device, child in zip(devices, sims):
+            auth = [] if args.plain_router else ["--zenoh-user", f"gateway-{device}"]
+            start_gateway(procs, device, sim_address(child), ["--zenoh-mode", "client", "--connect", endpoint, *auth],
+                          env={PASSWORD_ENV: zenoh_users[f"gateway-{device}"]})
+        auth = [] if args.plain_router else ["--zenoh-user", "webapp"]
+        url = webapp_url(start_webapp(procs, f"sqlite:///{web_db}", ["--connect", endpoint, *auth],
+                                      env={PASSWORD_ENV: webapp_zenoh}), 180)
+        print(f"webapp {url}; {len(procs.children)} processes started", flush=True)
+        sampler = ProcSampler(procs.children)
+        out = asyncio.run(drive(url, args, browsers, procs, sampler))
+        procs.stop(("webapp",))  # first: its recorder's last batch is written on the way out
+        procs.stop(("gateway",))
+    print_report(args, out, sampler, telemetry_loss(workdir, web_db, out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
