@@ -6,7 +6,9 @@
   puts run on the device loop, and a slow or stuck subscriber must never
   stall it (heartbeats, supervision). Nothing is lost for all that: it is
   recorded first, a drop shows as a jump in ``seq``, and the client refills
-  it from history. Events go at a higher priority than state;
+  it from history. Events are declared at a higher priority than state,
+  which counts only where QoS is on (:func:`serve` turns it off for the
+  gateway's session: ``zenoh_config.build_gateway_config``);
 - the ``cmd`` queryable parses a :class:`~.models.Command`, awaits the
   service's ``command()`` on the service's event loop and replies with a
   :class:`~.models.CommandReply` (a payload that is not a command is refused
@@ -47,7 +49,7 @@ from .models import (
     HistoryReply,
     parse_command,
 )
-from .zenoh_config import ZenohSettings, build_config
+from .zenoh_config import ZenohSettings, build_gateway_config
 
 __all__ = ["DeviceService", "GatewayServer", "serve"]
 
@@ -75,7 +77,7 @@ class _Counter:
         with self._lock:
             self.last_seq += 1
             message.seq, message.device_id = self.last_seq, self.device_id
-        return message, message.model_dump_json().encode()
+        return message, message.to_json_bytes()
 
 
 class GatewayServer:
@@ -334,12 +336,14 @@ async def serve(
     db_path: str | Path | None = None,
     recorder: Recorder | None = None,
 ) -> AsyncIterator[GatewayServer]:
-    """Open a session (from ``settings``), a recording (at ``db_path``) and
-    serve ``service`` until the block exits; everything is closed after."""
+    """Open a session (from ``settings``, Zenoh's QoS off unless a config
+    file says otherwise: :func:`~.zenoh_config.build_gateway_config`), a
+    recording (at ``db_path``) and serve ``service`` until the block exits;
+    everything is closed after."""
     own_recorder = recorder is None and db_path is not None
     if own_recorder:
         recorder = Recorder(db_path, device_id=device_id)  # type: ignore[arg-type]
-    session = zenoh.open(build_config(settings))
+    session = zenoh.open(build_gateway_config(settings))
     server = GatewayServer(service, session, device_id, recorder=recorder)
     try:
         await server.start()
