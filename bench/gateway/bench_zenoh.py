@@ -8,7 +8,7 @@ Three processes, all on 127.0.0.1 (scouting off, explicit endpoints):
                 Unix time in µs (mod 2**32) so the end-to-end delay can be
                 computed at the far end.
 ``gateway``     what the gateway does per report: read the bytes, resync and
-                CRC-check (FrameDecoder), decode, build the ``State`` model,
+                CRC-check (FrameDecoder), decode, build the state message (``LiveState``),
                 stamp and record it (Recorder, SQLite WAL, synchronous=FULL,
                 real file), and publish it with ``GatewayServer`` as a Zenoh
                 router. It stamps ``received_unix_ns`` when the bytes were read.
@@ -101,7 +101,7 @@ def run_source(port: int, rate_hz: float, duration_s: float) -> None:
 
 
 class _SyntheticService:
-    """Reads frames from the source and emits State like the device service."""
+    """Reads frames from the source and emits each report (a ``LiveState``) like the device service."""
 
     def __init__(self, source_port: int) -> None:
         self.source_port = source_port
@@ -118,7 +118,7 @@ class _SyntheticService:
         return CommandReply.refuse(request, "not_connected", "benchmark source")
 
     async def run(self) -> None:
-        from rehap_gateway.api.models import State
+        from rehap_gateway.api.live_state import LiveState
         from rehap_gateway.protocol import FrameDecoder, StateReport, decode_frame
 
         reader, _ = await asyncio.open_connection("127.0.0.1", self.source_port)
@@ -131,7 +131,7 @@ class _SyntheticService:
             for frame in decoder.feed(data):
                 message = decode_frame(frame)
                 if isinstance(message, StateReport):
-                    state = State.from_report(message, device_id=DEVICE, received_unix_ns=now_ns)
+                    state = LiveState(message, device_id=DEVICE, received_unix_ns=now_ns)
                     self.reports += 1
                     for listener in self.listeners:
                         listener(state)
@@ -221,7 +221,7 @@ def run_micro(reports: int, db: str) -> dict[str, float]:
     the bytes of each report frame go into the real ``DeviceLink`` of a real
     ``GatewayService`` (frame decode, the sender's acknowledgement
     bookkeeping, decode, ConnectionManager, DeviceControl, the job runner's
-    and the service's listeners, ``State``; the first report on the loop's
+    and the service's listeners, ``LiveState``; the first report on the loop's
     path, the rest on the reader thread's, as in the gateway), then ``GatewayServer.publish``
     (Recorder: seq, JSON, SQLite batch) and a Zenoh put to a subscribed
     client session. Back to back, so wake-ups and idle costs are excluded:
@@ -230,7 +230,7 @@ def run_micro(reports: int, db: str) -> dict[str, float]:
     import zenoh
 
     from rehap_gateway.api.server import GatewayServer
-    from rehap_gateway.api.zenoh_config import ZenohSettings, build_config
+    from rehap_gateway.api.zenoh_config import ZenohSettings, build_config, build_gateway_config
     from rehap_gateway.connection import ConnectionState, DeviceIdentity
     from rehap_gateway.link import DeviceLink
     from rehap_gateway.protocol import PROTOCOL_HASH, DeviceState, StateReport, encode_message_frame
@@ -238,7 +238,7 @@ def run_micro(reports: int, db: str) -> dict[str, float]:
     from rehap_gateway.service import GatewayService
 
     port = _free_port()
-    router = zenoh.open(build_config(ZenohSettings.for_gateway(listen=[f"tcp/127.0.0.1:{port}"])))
+    router = zenoh.open(build_gateway_config(ZenohSettings.for_gateway(listen=[f"tcp/127.0.0.1:{port}"])))
     client = zenoh.open(build_config(ZenohSettings.for_client([f"tcp/127.0.0.1:{port}"])))
     got = [0]
     sub = client.declare_subscriber(f"rehap/{DEVICE}/state", lambda s: got.__setitem__(0, got[0] + 1))

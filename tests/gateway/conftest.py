@@ -223,6 +223,11 @@ async def start_running(service, routine: str = LONG_ROUTINE, *, executed_ms: in
     return job
 
 
+def states_in(seen) -> list[api.State]:
+    """The ``State`` models of the device reports among a service's emitted messages."""
+    return [m.model() for m in seen if m.topic == "state"]
+
+
 def progress_of(service, job_id):
     return [m.progress for m in service.seen if isinstance(m, api.JobProgress) and m.job_id == job_id]
 

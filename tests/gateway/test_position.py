@@ -14,7 +14,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from conftest import free_port, run_async, start_job, until
+from conftest import free_port, run_async, start_job, states_in, until
 from pydantic import ValidationError
 
 from rehap_gateway.api import models as api
@@ -125,7 +125,7 @@ def test_a_lost_position_refuses_jobs_until_set_position_and_then_a_job_starts()
         service, device, seen = scripted(position_valid=False)  # LOCKED after clear_fault, the position lost
         reporter = asyncio.get_running_loop().create_task(device.reporting())
         try:
-            assert [m for m in seen if isinstance(m, api.State)][-1].position_valid is False
+            assert states_in(seen)[-1].position_valid is False
             refused = await service.command(start_job())
             assert refused.refusal == "position_unknown" and "set_position" in refused.reason, refused
             jog = await service.command(api.Jog(femur_deg=13.0))
@@ -140,7 +140,7 @@ def test_a_lost_position_refuses_jobs_until_set_position_and_then_a_job_starts()
                                     "femur_was_deg": 12.0, "tibia_was_deg": 30.0}
             (event,) = [m for m in seen if isinstance(m, api.PositionSetEvent)]
             assert (event.femur_deg, event.tibia_deg, event.femur_was_deg, event.tibia_was_deg) == (20.0, 35.0, 12.0, 30.0)
-            assert [m for m in seen if isinstance(m, api.State)][-1].position_valid is True
+            assert states_in(seen)[-1].position_valid is True
 
             # now a job is accepted, compiled from the confirmed angles, and the device configured and unlocked
             started = await service.command(start_job("t1a21b36\n"))

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 
-from conftest import ROUTINE, gateway, run_async, start_job, start_running, until
+from conftest import ROUTINE, gateway, run_async, start_job, start_running, states_in, until
 
 from rehap_gateway.api import models as api
 from rehap_gateway.protocol import DeviceState
@@ -27,7 +27,7 @@ def test_set_position_re_references_a_locked_device_and_is_refused_where_it_does
         async with gateway(sim.url) as service:
             report = await service.control.next_report(1)
             assert report.state == DeviceState.LOCKED and report.position_valid == 1  # a power-on boot
-            states = [m for m in service.seen if isinstance(m, api.State)]
+            states = states_in(service.seen)
             assert states and all(s.position_valid is True for s in states)
             connected = [m for m in service.seen if isinstance(m, api.ConnectionEvent) and m.status == "connected"]
             assert connected and connected[-1].position_valid is True
@@ -93,7 +93,7 @@ def test_a_position_lost_to_an_encoder_fault_refuses_jobs_until_set_position(mak
             assert cleared.accepted, cleared
             await until(lambda: service.control.report.state == DeviceState.LOCKED, 2, "LOCKED after clear_fault")
             assert service.control.report.position_valid == 0, "clear_fault never restores a lost position"
-            assert [m for m in service.seen if isinstance(m, api.State)][-1].position_valid is False
+            assert states_in(service.seen)[-1].position_valid is False
 
             refused = await service.command(start_job(ROUTINE))
             assert refused.refusal == "position_unknown" and "set_position" in refused.reason, refused

@@ -156,7 +156,9 @@ class Recorder:
         return self._last_seq
 
     def record(self, message: Any) -> tuple[Any, bytes]:
-        """Stamp ``message`` (an api model) with the next seq and this device's
+        """Stamp ``message`` (an api model, or a :class:`~.api.live_state.LiveState`:
+        anything with ``topic``, ``job_id``, ``gateway_time_s``, settable ``seq``
+        and ``device_id`` and ``to_json_bytes()``) with the next seq and this device's
         id, in place (whoever else holds it sees the same seq), and queue it
         for the next transaction; returns it and its JSON, which is exactly
         what the server publishes and stores. A message already stamped
@@ -170,7 +172,7 @@ class Recorder:
             stamped = message
             stamped.seq = seq
             stamped.device_id = self.device_id
-            data = stamped.__pydantic_serializer__.to_json(stamped)  # = model_dump_json(), as bytes: encoded once
+            data = stamped.to_json_bytes()  # = model_dump_json(), as bytes: encoded once
             payload = data.decode()
             self._last_seq = seq
             self._pending.append(

@@ -6,8 +6,9 @@ The Zenoh server (``api/server.py``) calls only this:
   ``api/models.py`` (start_job, hold, resume, cancel, estop, clear_fault,
   discomfort, jog, jog_keepalive, set_position): ``accepted``, or ``refused`` with a
   :data:`~api.models.RefusalCode` and a sentence saying why;
-- ``subscribe(listener) -> unsubscribe``: the listener gets every
-  :class:`~api.models.State` (each device report), every event (device
+- ``subscribe(listener) -> unsubscribe``: the listener gets every device
+  report as a :class:`~api.live_state.LiveState` (its JSON is exactly the
+  :class:`~api.models.State`'s; ``.model()`` builds the model), every event (device
   events, state changes, connection changes, job transitions) and
   :class:`~api.models.JobProgress` (at most every 100 ms and at every job
   transition);
@@ -27,6 +28,7 @@ from typing import Any, Callable
 from rehap_routines import DEFAULT_LIMITS
 
 from .api import models as api
+from .api.live_state import LiveState
 from .connection import ConnectionManager, DeviceIdentity
 from .jobs import CommandRefused, DeviceCommands, DeviceControl, Job, JobRequest, JobRunner, PatientSettings, describe_rejection
 from .jog import Jogger
@@ -222,8 +224,8 @@ class GatewayService:
         return current is not None and report.state == current
 
     def _emit_state(self, report: StateReport) -> None:
-        self._emit(api.State.from_report(report, device_id=self.device_id,
-                                         device_time_us=self._device_time(report.device_time_us), job_id=self._job_id))
+        self._emit(LiveState(report, device_id=self.device_id, device_time_us=self._device_time(report.device_time_us),
+                             job_id=self._job_id))
 
     def _on_device_event(self, event: Event) -> None:
         common = {"device_time_us": self._device_time(event.device_time_us), "event_index": event.event_index,

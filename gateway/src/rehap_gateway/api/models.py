@@ -101,7 +101,8 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="ignore", frozen=False)
 
     def to_json_bytes(self) -> bytes:
-        return self.model_dump_json().encode()
+        """``model_dump_json().encode()``, without the detour through str."""
+        return self.__pydantic_serializer__.to_json(self)
 
 
 # --------------------------------------------------------------------------
@@ -172,29 +173,12 @@ class State(_Published):
     ) -> "State":
         """From a ``protocol.StateReport``; pass the unwrapped device time
         if the caller tracks it (the report's own wraps every ~71.6 min).
+        The mapping is :class:`~.live_state.LiveState`'s, which the gateway
+        publishes without building this model (it is the hot path)."""
+        from .live_state import LiveState  # it imports this module
 
-        This runs for every report (100 Hz): one validation of the whole
-        nested dict costs about 60 % of building LinkState, LinkState and
-        State one by one, and ``model_construct`` (no validation, but in
-        Python) costs more than either (bench/gateway/README.md)."""
-        return cls.model_validate({
-            "device_id": device_id,
-            "job_id": job_id,
-            "device_time_us": report.device_time_us if device_time_us is None else device_time_us,
-            "received_unix_ns": time.time_ns() if received_unix_ns is None else received_unix_ns,
-            "state": _STATE_NAMES[report.state],
-            "fault": fault_info(int(report.fault_code)) if report.fault_code else None,
-            "queue_credits": report.queue_credits,
-            "segment_id": report.segment_id,
-            "segment_elapsed_ms": report.segment_elapsed_ms,
-            "last_completed_segment_id": report.last_completed_segment_id,
-            "config_crc": report.config_crc,
-            "femur": {"reference_deg": report.femur_reference_deg, "position_deg": report.femur_position_deg,
-                      "velocity_deg_s": report.femur_velocity_deg_s, "output_duty": report.femur_output_duty},
-            "tibia": {"reference_deg": report.tibia_reference_deg, "position_deg": report.tibia_position_deg,
-                      "velocity_deg_s": report.tibia_velocity_deg_s, "output_duty": report.tibia_output_duty},
-            "position_valid": bool(report.position_valid),
-        })
+        return LiveState(report, device_id=device_id, device_time_us=device_time_us, job_id=job_id,
+                         received_unix_ns=received_unix_ns).model()
 
 
 _STATE_NAMES = {int(state): device_state_name(state) for state in DeviceState}
