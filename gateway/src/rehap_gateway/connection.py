@@ -67,7 +67,6 @@ HOST_STALL_MS = 250  # a loop gap this long means our heartbeats may have stoppe
 IDENTIFY_TIMEOUT_S = 3.0
 IDENTIFY_RETRY_S = 0.25  # a new session if no answer by then (a 1 %-noisy line loses ~half of them)
 REPORT_RATE_HZ = 100
-SUPERVISE_MAX_S = 0.1  # the supervisor's longest sleep: well under HOST_STALL_MS, so a longer gap is a stall
 
 
 class ConnectionState(StrEnum):
@@ -151,11 +150,19 @@ class ConnectionManager:
         self._known_boot_id: int | None = None
         self._last_tick_ms = 0
         self._off_loop_ok = False  # the session is connected and its listeners have heard so
+        # (accepts_off_loop, on_message_off_loop) of every listener; None once one has not both
+        self._off_loop_listeners: list[tuple[Callable, Callable]] | None = []
 
     # ------------------------------------------------------------ public
 
     def add_listener(self, listener: ConnectionListener) -> None:
         self._listeners.append(listener)
+        accepts = getattr(listener, "accepts_off_loop", None)
+        take = getattr(listener, "on_message_off_loop", None)
+        if accepts is None or take is None:
+            self._off_loop_listeners = None  # this one needs the loop for everything
+        elif self._off_loop_listeners is not None:
+            self._off_loop_listeners.append((accepts, take))
 
     @property
     def connected(self) -> bool:
@@ -296,30 +303,39 @@ class ConnectionManager:
                 link.start_session()
 
     async def _supervise(self, link: DeviceLink) -> None:
+        """Until the session is lost: :meth:`_tick` runs on the link's poll
+        loop (no timer of its own: one loop wake-up fewer per tick)."""
         lost = self._session_lost
         assert lost is not None
         self._last_tick_ms = self._clock()
-        while not lost.is_set():
-            # Wake when the device would have been silent too long (not on a
-            # fixed 20 ms tick: reports come every 10 ms and keep it alive),
-            # and at least every SUPERVISE_MAX_S for the stall check.
-            heard = link.last_rx_ms if link.last_rx_ms is not None else link.opened_ms
-            due_s = (heard + self.device_silence_ms + 1 - self._clock()) / 1000
-            await asyncio.sleep(min(SUPERVISE_MAX_S, max(0.005, due_s)))
-            now = self._clock()
-            if self._check_stall(now):
-                # Our own loop stood still: what the device sent meanwhile is
-                # still queued for the loop. Judge its silence on the next tick.
-                continue
-            heard = link.last_rx_ms if link.last_rx_ms is not None else link.opened_ms
-            if not lost.is_set() and now - heard > self.device_silence_ms:
-                self._lose(f"device silent for {now - heard} ms")
-                link.close()
+        link.supervise(lambda now: self._tick(link, now))
+        await lost.wait()
+
+    def _tick(self, link: DeviceLink, now: int) -> int | None:
+        """One supervision step; returns when the device would have been
+        silent too long (the poll loop also wakes at least every 100 ms,
+        for the heartbeats and so for the stall check). Reports come every
+        10 ms and keep pushing that back, so in a healthy session this adds
+        no wake-up."""
+        lost = self._session_lost
+        if lost is None or lost.is_set():
+            return None
+        if self._check_stall(now):
+            # Our own loop stood still: what the device sent meanwhile is
+            # still queued for the loop. Judge its silence on the next tick.
+            return None
+        heard = link.last_rx_ms if link.last_rx_ms is not None else link.opened_ms
+        if now - heard > self.device_silence_ms:
+            self._lose(f"device silent for {now - heard} ms")
+            link.close()
+            return None
+        return heard + self.device_silence_ms + 1
 
     def _check_stall(self, now: int) -> bool:
-        # Called every 20 ms by the supervisor and before each message: after
-        # a stall the messages read meanwhile come first, and the stall must
-        # be known before the report that shows its consequence.
+        # Called at every supervision tick (<= 100 ms apart) and before each
+        # message on the loop: after a stall the messages read meanwhile
+        # come first, and the stall must be known before the report that
+        # shows its consequence.
         gap = now - self._last_tick_ms
         self._last_tick_ms = now
         if gap >= HOST_STALL_MS:
@@ -370,15 +386,20 @@ class ConnectionManager:
                 return False
         elif isinstance(message, IdentifyResponse):
             return False
-        listeners = self._listeners
-        for listener in listeners:
-            accepts = getattr(listener, "accepts_off_loop", None)
-            if accepts is None or getattr(listener, "on_message_off_loop", None) is None or not accepts(message):
+        listeners = self._off_loop_listeners
+        if listeners is None:
+            return False
+        for accepts, _ in listeners:
+            if not accepts(message):
                 return False
         if isinstance(message, StateReport):
             self.last_report = message
             self.last_report_ms = now_ms
-        self._notify("on_message_off_loop", message, now_ms)
+        for _, take in listeners:
+            try:
+                take(message, now_ms)
+            except Exception:  # noqa: BLE001 - one listener's bug must not stop the others
+                log.exception("connection listener %s failed (reader thread)", getattr(take, "__qualname__", take))
         return True
 
     def _on_link_closed(self, reason: str) -> None:

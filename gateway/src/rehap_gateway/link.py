@@ -21,7 +21,8 @@ and heartbeats: recorded and published there) or to the listener on the
 loop (everything else, in order); commands go through
 :meth:`DeviceLink.submit` into the sender's window; a timer task calls
 :meth:`HostSender.poll` at its next deadline (retransmission, host
-heartbeat). Time is the loop's
+heartbeat) and, at the same wake-ups, the session's supervisor
+(:meth:`DeviceLink.supervise`). Time is the loop's
 monotonic clock in milliseconds. Opening a session (identify) and deciding
 what to do with what the device says belong to ``connection.py``.
 """
@@ -383,6 +384,8 @@ class DeviceLink:
         self._host_errors = 0
         self._closed = False
         self._poll_at_ms: int | None = None  # when the poll loop wakes next by itself (None: it is not asleep)
+        self._tick: Callable[[int], int | None] | None = None  # the session's supervisor (see supervise)
+        self._tick_at_ms: int | None = None
         self._posted = 0  # messages handed to the loop (written by the reader thread only)
         self._delivered = 0  # and delivered there (written by the loop only)
         self.off_loop_messages = 0  # taken by off_loop on the reader thread
@@ -420,6 +423,16 @@ class DeviceLink:
             self._flush()
         return ticket
 
+    def supervise(self, tick: Callable[[int], int | None]) -> None:
+        """Runs ``tick(now_ms)`` on the loop at every wake-up of the poll
+        loop, before its own work; the loop also wakes by the time ``tick``
+        returns (ms; None: no sooner than it would anyway, at most
+        :data:`_MAX_POLL_S`). One timer for both: the connection's
+        supervision rides on the wake-ups the sender needs (heartbeats)."""
+        self._tick = tick
+        self._tick_at_ms = None
+        self._wake_loop()
+
     def acknowledged(self, ticket: int) -> bool:
         return ticket <= self.sender.acknowledged_through
 
@@ -446,13 +459,16 @@ class DeviceLink:
             deadline = self.sender.next_deadline_ms()
             wake = at is None or (deadline is not None and deadline < at)
         if wake:
-            if self._on_loop_thread():
-                self._wake.set()
-            elif self._loop is not None:
-                try:
-                    self._loop.call_soon_threadsafe(self._wake.set)
-                except RuntimeError:  # the loop is closed
-                    pass
+            self._wake_loop()
+
+    def _wake_loop(self) -> None:
+        if self._on_loop_thread():
+            self._wake.set()
+        elif self._loop is not None:
+            try:
+                self._loop.call_soon_threadsafe(self._wake.set)
+            except RuntimeError:  # the loop is closed
+                pass
 
     def _on_loop_thread(self) -> bool:
         return self._loop_thread is None or threading.get_ident() == self._loop_thread
@@ -543,6 +559,9 @@ class DeviceLink:
                     # the keep-alive. Otherwise its own heartbeat deadline comes
                     # first and a keep-alive before it would only double the writes.
                     deadline = min(deadline, self._last_tx_ms + KEEPALIVE_MS)
+                tick_at = self._tick_at_ms
+                if tick_at is not None:
+                    deadline = tick_at if deadline is None else min(deadline, tick_at)
                 delay_s = _IDLE_POLL_S if deadline is None else max(0.0, min(_MAX_POLL_S, (deadline - now) / 1000))
                 self._wake.clear()
                 self._poll_at_ms = now + int(delay_s * 1000)
@@ -554,7 +573,16 @@ class DeviceLink:
             self._poll_at_ms = None
             if self._closed:
                 return
-            self._poll_once(self._clock())
+            now = self._clock()
+            tick = self._tick
+            if tick is not None:
+                try:
+                    self._tick_at_ms = tick(now)
+                except Exception:  # noqa: BLE001 - the sender's timers must go on
+                    log.exception("link supervisor failed")
+                if self._closed:
+                    return
+            self._poll_once(now)
 
     def _poll_once(self, now: int) -> None:
         """The poll loop's work at a wake-up: retransmissions, the sender's
