@@ -10,7 +10,9 @@ the gateway's records as published (``topic`` ``state`` / ``job`` /
 "present"}``. State and job progress are throttled to ``state_hz`` per
 device (the latest wins; a job's change of state is sent at once); events
 are never dropped unless the client falls more than 1000 behind. The client
-may send ``{"state_hz": 5}`` or ``{"devices": ["rig-1"]}`` at any time.
+may send ``{"state_hz": 5}`` or ``{"devices": ["rig-1"]}`` at any time; a
+message it cannot read is answered with ``{"topic": "error"}``, and a binary
+frame (1003) or a text frame over ``MAX_MESSAGE_CHARS`` (1009) closes the socket.
 
 Zenoh's threads hand records to the event loop (``call_soon_threadsafe``),
 where each client keeps only the newest state per device.
@@ -33,6 +35,8 @@ __all__ = ["LiveHub", "router"]
 log = logging.getLogger(__name__)
 router = APIRouter(tags=["live"])
 MAX_QUEUED = 1000
+MAX_MESSAGE_CHARS = 64 * 1024  # a settings message is tens of bytes; a long device list fits
+UNSUPPORTED_DATA, MESSAGE_TOO_BIG = 1003, 1009  # RFC 6455 close codes
 
 
 class _Client:
@@ -150,21 +154,35 @@ async def live(websocket: WebSocket, devices: str | None = Query(default=None, m
         await websocket.send_text(json.dumps({"topic": "hello", "state_hz": client.state_hz,
                                               "devices": sorted(client.devices) if client.devices else None}))
         while True:
-            text = await websocket.receive_text()
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                break
+            text = message.get("text")
+            if text is None:
+                await websocket.close(code=UNSUPPORTED_DATA, reason="this socket takes JSON text messages only")
+                break
+            if len(text) > MAX_MESSAGE_CHARS:
+                await websocket.close(code=MESSAGE_TOO_BIG, reason=f"a message is at most {MAX_MESSAGE_CHARS} characters")
+                break
             if await _signed_out(websocket):
                 break
             try:
                 request = json.loads(text)
+                if not isinstance(request, dict):
+                    raise ValueError('expected a JSON object such as {"state_hz": 5}')
                 if "state_hz" in request:
                     rate = float(request["state_hz"])
                     if not 0 < rate <= 100:
                         raise ValueError("state_hz must be above 0 and at most 100")
                     client.state_hz = min(rate, settings.ws_max_state_hz)
                 if "devices" in request:
-                    client.devices = set(request["devices"]) if request["devices"] else None
+                    devices = request["devices"]
+                    if devices is not None and not (isinstance(devices, list) and all(isinstance(d, str) for d in devices)):
+                        raise ValueError("devices must be a list of device ids or null")
+                    client.devices = set(devices) if devices else None
                 client._put({"topic": "settings", "state_hz": client.state_hz,
                              "devices": sorted(client.devices) if client.devices else None})
-            except (ValueError, TypeError, AttributeError) as error:
+            except (ValueError, TypeError, AttributeError, RecursionError) as error:  # RecursionError: [[[[…
                 client._put({"topic": "error", "detail": f"not understood: {error}"})
     except WebSocketDisconnect:
         pass
