@@ -1,17 +1,21 @@
 """Teach mode: ``/api/teach/*`` for the console, ``/teach/`` (viser, proxied).
 
 Everything here is the therapist's: teach mode writes routine lines, and an
-observer or admin is refused (403), HTTP and WebSocket alike. The viser view
-is one scene per webapp process (the last ``POST /api/teach/session`` wins).
+observer or admin is refused (403), HTTP and WebSocket alike. Each
+``POST /api/teach/session`` opens a teach view (or reloads one of the
+caller's, given its ``view``) with its own leg, lines and replay; the other
+calls name it (``view``), and only the user who opened it reaches it (404
+otherwise). Its viser page is ``/teach/v/<view>/``.
 See webapp/README.md, "Teach mode".
 """
 
 from __future__ import annotations
 
 import asyncio
-from typing import Any, Callable
+from dataclasses import asdict
+from typing import Annotated, Any, Callable
 
-from fastapi import APIRouter, Depends, Query, Request, WebSocket, status
+from fastapi import APIRouter, Depends, Query, Request, WebSocket, WebSocketException, status
 from fastapi.responses import RedirectResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy.orm import Session
@@ -21,7 +25,7 @@ from rehap_routines import Pose
 from ..auth import Principal, Require, db_session
 from ..capacity import link_lengths
 from ..errors import ApiError
-from ..teach import TeachPatient, TeachServer
+from ..teach import TeachPatient, TeachServer, TeachView
 from ..teach.proxy import proxy_http, proxy_websocket
 from .patients import get_patient, patient_limits
 
@@ -47,10 +51,31 @@ def _teach(request: Request | WebSocket) -> TeachServer:
     return request.app.state.teach
 
 
+def _view(request: Request | WebSocket, who: Principal, view_id: str) -> TeachView:
+    try:
+        return _teach(request).view(who.name, view_id)
+    except LookupError as exc:
+        raise ApiError(404, str(exc)) from None
+
+
+VIEW_ID = dict(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$",
+               description="the teach view (from POST /api/teach/session)")
+ViewId = Annotated[str, Field(**VIEW_ID)]
+
+
 class PoseIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     femur_deg: float = Field(allow_inf_nan=False)
     tibia_deg: float = Field(allow_inf_nan=False)
+
+
+class ViewPoseIn(PoseIn):
+    view: ViewId
+
+
+class ViewIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    view: ViewId
 
 
 class SessionIn(BaseModel):
@@ -59,15 +84,14 @@ class SessionIn(BaseModel):
     routine_text: str = Field(default="", max_length=MAX_ROUTINE_CHARS)
     start: PoseIn | None = Field(default=None, description="where the routine starts (default 0, 0)")
     device_id: str | None = Field(default=None, max_length=200, description="show this device's measured pose beside")
+    view: ViewId | None = Field(default=None, description="reload this view of yours (default: a new view)")
 
 
-class RoutineIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class RoutineIn(ViewIn):
     routine_text: str = Field(max_length=MAX_ROUTINE_CHARS)
 
 
-class ReplayIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class ReplayIn(ViewIn):
     routine_text: str | None = Field(default=None, max_length=MAX_ROUTINE_CHARS)
     speed: float = Field(default=1.0, ge=0.1, le=20.0)
 
@@ -78,75 +102,89 @@ class ReplayIn(BaseModel):
 @router.post("/api/teach/session")
 async def open_session(body: SessionIn, request: Request, who: Principal = Depends(THERAPIST),
                        db: Session = Depends(db_session)) -> dict[str, Any]:
-    """Selects the patient for the view (link lengths, limits) and loads the editor's routine."""
+    """Opens a teach view for a patient (link lengths, limits) with the editor's routine."""
     patient = get_patient(db, body.patient_id)
     lengths = link_lengths(patient.height_m)
     chosen = TeachPatient(patient.id, patient.name, lengths["femur"], lengths["tibia"], patient_limits(patient))
     start = Pose(body.start.femur_deg, body.start.tibia_deg) if body.start else None
-    return await _in_thread(lambda: _teach(request).load(chosen, body.routine_text, start=start,
-                                                         device_id=body.device_id, owner=who.name))
+    try:
+        view = await _in_thread(lambda: _teach(request).open_view(
+            who.name, chosen, body.routine_text, start=start, device_id=body.device_id, view_id=body.view))
+    except LookupError as exc:
+        raise ApiError(404, str(exc)) from None
+    return view.state()
 
 
 @router.get("/api/teach/session")
-async def read_session(request: Request, _who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
-    return await _in_thread(_teach(request).state)
+async def read_session(request: Request, view: str = Query(**VIEW_ID), who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
+    return _view(request, who, view).state()
 
 
 @router.post("/api/teach/routine")
-async def load_routine(body: RoutineIn, request: Request, _who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
+async def load_routine(body: RoutineIn, request: Request, who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
     """The editor's text changed: replays use it, and the next line starts where it ends."""
-    teach = _teach(request)
-    await _in_thread(lambda: teach.set_routine(body.routine_text))
-    return teach.state()
+    view = _view(request, who, body.view)
+    await _in_thread(lambda: view.set_routine(body.routine_text))
+    return view.state()
 
 
 @router.post("/api/teach/pose")
-async def set_pose(body: PoseIn, request: Request, _who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
+async def set_pose(body: ViewPoseIn, request: Request, who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
     """Moves the virtual leg, clamped to the patient's range (what dragging the rings does)."""
-    pose = await _in_thread(lambda: _teach(request).set_pose(body.femur_deg, body.tibia_deg))
+    view = _view(request, who, body.view)
+    pose = await _in_thread(lambda: view.set_pose(body.femur_deg, body.tibia_deg))
     clamped = (pose.femur_deg, pose.tibia_deg) != (body.femur_deg, body.tibia_deg)
     return {"pose": {"femur_deg": pose.femur_deg, "tibia_deg": pose.tibia_deg}, "clamped": clamped}
 
 
 @router.post("/api/teach/add", status_code=status.HTTP_201_CREATED)
-async def add_position(request: Request, _who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
-    """Appends the leg's position as a ``t`` line (what "Add position" does); 409 if it cannot."""
+async def add_position(body: ViewIn, request: Request, who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
+    """Appends the leg's position as a ``t`` line (what "Add position" and Enter do); 409 if it cannot."""
+    view = _view(request, who, body.view)
     try:
-        line = await _in_thread(_teach(request).add_position)
+        line = await _in_thread(view.add_position)
     except ValueError as exc:
         raise ApiError(409, str(exc)) from None
-    return {"seq": line.seq, "session": line.session, "text": line.text, "duration_s": line.duration_s,
-            "femur_deg": line.femur_deg, "tibia_deg": line.tibia_deg, "at_s": line.at_s}
+    return asdict(line)
 
 
 @router.get("/api/teach/lines")
-async def lines(request: Request, after: int = Query(default=0, ge=0),
+async def lines(request: Request, view: str = Query(**VIEW_ID), after: int = Query(default=0, ge=0),
                 wait_s: float = Query(default=0.0, ge=0.0, le=25.0),
-                _who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
+                who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
     """The ``t`` lines taught after ``after`` (a ``seq``); with ``wait_s``, waits that long for one."""
-    teach = _teach(request)
-    found = await teach.wait_lines(after, wait_s) if wait_s > 0 else teach.lines_after(after)
-    return {"session": teach.session, "lines": found,
+    found_view = _view(request, who, view)
+    found = await found_view.wait_lines(after, wait_s) if wait_s > 0 else found_view.lines_after(after)
+    return {"view": found_view.id, "session": found_view.session, "lines": found, "closed": found_view.closed,
             "last_seq": found[-1]["seq"] if found else after}
 
 
 @router.post("/api/teach/replay")
-async def replay(body: ReplayIn, request: Request, _who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
+async def replay(body: ReplayIn, request: Request, who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
     """Plays the routine on the virtual leg (rehap_routines' trajectory) at ``speed`` times real time."""
+    view = _view(request, who, body.view)
     try:
-        return await _in_thread(lambda: _teach(request).start_replay(body.speed, body.routine_text))
+        await _in_thread(lambda: view.start_replay(body.speed, body.routine_text))
     except ValueError as exc:
-        raise ApiError(422, str(exc), errors=_teach(request).routine_errors) from None
+        raise ApiError(422, str(exc), errors=view.routine_errors) from None
+    return view.state()
 
 
 @router.post("/api/teach/replay/stop")
-async def stop_replay(request: Request, _who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
-    teach = _teach(request)
-    await _in_thread(teach.stop_replay)
-    return teach.state()
+async def stop_replay(body: ViewIn, request: Request, who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
+    view = _view(request, who, body.view)
+    await _in_thread(view.stop_replay)
+    return view.state()
 
 
 # ---------------------------------------------------------------------- viser, through the proxy
+
+
+def _ws_view(websocket: WebSocket, who: Principal, view_id: str) -> str:
+    try:
+        return _teach(websocket).view(who.name, view_id).id
+    except LookupError as exc:
+        raise WebSocketException(code=4404, reason=str(exc)[:120]) from None
 
 
 @router.get("/teach", include_in_schema=False)
@@ -154,9 +192,25 @@ def teach_root(_who: Principal = Depends(THERAPIST)) -> Response:
     return RedirectResponse("/teach/", status_code=status.HTTP_307_TEMPORARY_REDIRECT)
 
 
+@router.get("/teach/v/{view_id}", include_in_schema=False)
+def teach_view_root(view_id: str, _who: Principal = Depends(THERAPIST)) -> Response:
+    return RedirectResponse(f"/teach/v/{view_id}/", status_code=status.HTTP_307_TEMPORARY_REDIRECT)
+
+
+@router.get("/teach/v/{view_id}/{path:path}", include_in_schema=False)
+async def teach_view_page(view_id: str, path: str, request: Request, who: Principal = Depends(THERAPIST)) -> Response:
+    _view(request, who, view_id)
+    return await proxy_http(_teach(request), path, request.url.query, request.headers.get("accept-encoding"))
+
+
 @router.get("/teach/{path:path}", include_in_schema=False)
 async def teach_page(path: str, request: Request, _who: Principal = Depends(THERAPIST)) -> Response:
     return await proxy_http(_teach(request), path, request.url.query, request.headers.get("accept-encoding"))
+
+
+@router.websocket("/teach/v/{view_id}")
+async def teach_view_socket(websocket: WebSocket, view_id: str, who: Principal = Depends(THERAPIST)) -> None:
+    await proxy_websocket(websocket, _teach(websocket), _ws_view(websocket, who, view_id))
 
 
 @router.websocket("/teach")

@@ -3,11 +3,17 @@
 HTTP: ``GET /teach/<path>`` is fetched from ``http://127.0.0.1:<viser port>/<path>``
 (viser serves its page and assets on the same port as its WebSocket).
 
-WebSocket: viser's page connects to the URL it was loaded from
-(``wss://<webapp>/teach``); the webapp accepts it after the same checks as
-every cookie WebSocket (session, role, ``Origin``) and pumps frames both ways
-to a ``websockets`` client connection to viser, with viser's version
-subprotocol (``viser-v<version>``) passed through. Every client -> server
+WebSocket: viser's page connects to the URL it was loaded from, without its
+query (``wss://<webapp>/teach/v/<view id>`` for a view's page,
+``/teach/v/<view id>/``); the webapp accepts it after the same checks as
+every cookie WebSocket (session, role, ``Origin``; the view is the caller's)
+and pumps frames both ways to a ``websockets`` client connection to viser at
+``/v/<view id>`` (which is how viser's side knows the client's view), with
+viser's version subprotocol (``viser-v<version>``) passed through. While it
+is open, the session or token behind it is checked again every
+``ws_recheck_s`` and on the browser's first frame after ``RECHECK_ON_FRAME_S``:
+once it is logged out, expired or revoked the socket is closed with 4401
+(and a new one is refused at its handshake). Every client -> server
 frame is decoded (msgpack, a ``type`` field) and the ones in
 ``REFUSED_CLIENT_MESSAGES`` — viser's share-tunnel request and disconnect —
 are dropped and logged; so are frames that are not viser messages at all.
@@ -27,7 +33,8 @@ from starlette.responses import Response
 from websockets.asyncio.client import connect
 from websockets.typing import Subprotocol
 
-from .server import REFUSED_CLIENT_MESSAGES, TeachServer
+from ..live import _signed_out
+from .server import REFUSED_CLIENT_MESSAGES, TeachServer, upstream_path
 
 __all__ = ["client_message_type", "proxy_http", "proxy_websocket"]
 
@@ -35,6 +42,7 @@ log = logging.getLogger(__name__)
 
 MAX_CLIENT_FRAME = 4 * 1024 * 1024  # teach mode has no uploads; viser's own limit is 50 MB
 MAX_SERVER_FRAME = 64 * 1024 * 1024
+RECHECK_ON_FRAME_S = 1.0  # a drag sends ~60 frames a second: not a database read for each
 _PASSED_HEADERS = ("content-type", "content-encoding", "content-length", "last-modified", "etag")
 SECURITY_HEADERS = {
     "Cache-Control": "no-store",
@@ -66,13 +74,14 @@ async def proxy_http(teach: TeachServer, path: str, query: str, accept_encoding:
     return Response(body, status_code=upstream.status_code, headers={**passed, **SECURITY_HEADERS})
 
 
-async def proxy_websocket(websocket: WebSocket, teach: TeachServer) -> None:
-    """Called after the route's authentication; accepts, then pumps until either side closes."""
+async def proxy_websocket(websocket: WebSocket, teach: TeachServer, view_id: str | None = None) -> None:
+    """Called after the route's authentication (and its check that ``view_id`` is the
+    caller's); accepts, then pumps until either side closes or the sign-in ends."""
     port = await asyncio.to_thread(lambda: teach.port)
     offered = [p.strip() for h in websocket.headers.getlist("sec-websocket-protocol") for p in h.split(",")]
     viser_protocols = [Subprotocol(p) for p in offered if p.startswith("viser-v")]
     try:
-        upstream = await connect(f"ws://127.0.0.1:{port}/", subprotocols=viser_protocols or None,
+        upstream = await connect(f"ws://127.0.0.1:{port}{upstream_path(view_id)}", subprotocols=viser_protocols or None,
                                  max_size=MAX_SERVER_FRAME, compression=None, open_timeout=10, close_timeout=2,
                                  proxy=None)
     except (OSError, websockets.exceptions.WebSocketException, asyncio.TimeoutError) as exc:
@@ -80,12 +89,19 @@ async def proxy_websocket(websocket: WebSocket, teach: TeachServer) -> None:
         await websocket.close(code=1011, reason="teach mode is not available")
         return
     await websocket.accept(subprotocol=upstream.subprotocol)
+    loop = asyncio.get_running_loop()
+    checked = loop.time()
 
     async def from_browser() -> None:
+        nonlocal checked
         while True:
             message: dict[str, Any] = await websocket.receive()
             if message["type"] == "websocket.disconnect":
                 return
+            if loop.time() - checked >= RECHECK_ON_FRAME_S:
+                checked = loop.time()
+                if await _signed_out(websocket):
+                    return
             frame = message.get("bytes")
             if frame is None or len(frame) > MAX_CLIENT_FRAME:
                 continue  # viser speaks binary msgpack only
@@ -104,7 +120,17 @@ async def proxy_websocket(websocket: WebSocket, teach: TeachServer) -> None:
             else:
                 await websocket.send_text(frame)
 
-    tasks = [asyncio.create_task(from_browser()), asyncio.create_task(from_viser())]
+    async def recheck(interval_s: float) -> None:
+        nonlocal checked
+        while True:
+            await asyncio.sleep(interval_s)
+            checked = loop.time()
+            if await _signed_out(websocket):
+                return
+
+    interval_s = websocket.app.state.settings.ws_recheck_s
+    tasks = [asyncio.create_task(from_browser()), asyncio.create_task(from_viser()),
+             asyncio.create_task(recheck(interval_s))]
     try:
         done, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
         for task in done:
