@@ -1,0 +1,31 @@
+"""The atheris harnesses (tests/fuzz/atheris_*.py), each in its own process
+(libFuzzer ends it with its exit), from a fixed seed, for RUNS inputs or
+SECONDS, whichever comes first. A failing input is written to the test's tmp
+dir and its traceback shown; run the harness by hand on it to reproduce, or
+for longer (``-max_total_time=600``) to search harder."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).parent
+RUNS = 20_000
+SECONDS = 20
+
+
+@pytest.mark.parametrize("harness", ["atheris_routines.py", "atheris_codec.py"])
+def test_the_fuzzer_finds_no_failing_input(harness, tmp_path) -> None:
+    done = subprocess.run(
+        [sys.executable, str(HERE / harness), f"-runs={RUNS}", f"-max_total_time={SECONDS}", "-seed=1",
+         f"-artifact_prefix={tmp_path}/", "-print_final_stats=1"],
+        capture_output=True, text=True, timeout=SECONDS + 240, cwd=tmp_path)
+    log = done.stdout + done.stderr
+    crashes = sorted(p.name for p in tmp_path.glob("crash-*"))
+    assert done.returncode == 0 and not crashes, f"exit {done.returncode}, {crashes}:\n{log[-4000:]}"
+    runs = int(re.search(r"stat::number_of_executed_units:\s*(\d+)", log).group(1))
+    assert runs >= 200, log[-2000:]  # it really fuzzed (a few hundred inputs even on a loaded machine)
