@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import random
@@ -81,6 +82,24 @@ class Outcome:
     browsers: list[Browser] = field(default_factory=list)
     runs: dict[int, dict] = field(default_factory=dict)  # run id -> the webapp's run at the end
     errors: list[str] = field(default_factory=list)
+    lag: list[list[int]] = field(default_factory=list)  # per sample, per run: gateway's records - webapp's
+
+
+def read_only(path: Path) -> contextlib.closing[sqlite3.Connection]:
+    return contextlib.closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True))
+
+
+def recorder_lag(workdir: Path, browsers: list[Browser]) -> list[int]:
+    """Per run, how many of its job's records the gateway has recorded that the webapp has not (yet)."""
+    lags = []
+    with read_only(workdir / "webapp.sqlite3") as web:
+        for b in browsers:
+            job_id, stored = web.execute("SELECT job_id, (SELECT count(*) FROM run_records WHERE run_id = runs.id) "
+                                         "FROM runs WHERE id = ?", (b.run_id,)).fetchone()
+            with read_only(workdir / f"gateway-{b.device}.sqlite3") as gw:
+                recorded = gw.execute("SELECT count(*) FROM records WHERE job_id = ?", (job_id,)).fetchone()[0]
+            lags.append(max(0, recorded - stored))  # the gateway commits every 100 ms: the webapp may be ahead
+    return lags
 
 
 def request_for(label: str, b: Browser, routine_id: int) -> tuple[str, str, object]:
@@ -119,12 +138,35 @@ async def browse(b: Browser, routine_id: int, out: Outcome, stop: asyncio.Event)
     await asyncio.gather(*pending)
 
 
-async def wait_until(predicate, timeout_s: float, what: str) -> None:
+BEGAN = time.monotonic()
+
+
+def say(text: str) -> None:
+    """Progress on stderr (the figures go to stdout)."""
+    print(f"[{time.monotonic() - BEGAN:6.1f} s] {text}", file=sys.stderr, flush=True)
+
+
+async def wait_until(predicate, timeout_s: float, what: str, fatal: bool = True) -> bool:
     deadline = time.monotonic() + timeout_s
     while not await predicate():
         if time.monotonic() > deadline:
-            raise RuntimeError(f"timed out after {timeout_s:g} s waiting for {what}")
+            if fatal:
+                raise RuntimeError(f"timed out after {timeout_s:g} s waiting for {what}")
+            say(f"gave up waiting for {what} after {timeout_s:g} s")
+            return False
         await asyncio.sleep(0.5)
+    return True
+
+
+async def finish(tasks: list[asyncio.Task], timeout_s: float, what: str) -> None:
+    """Waits for ``tasks``; past ``timeout_s`` they are cancelled, and that is said."""
+    done, late = await asyncio.wait(tasks, timeout=timeout_s)
+    for task in late:
+        task.cancel()
+    if late:
+        say(f"{len(late)} {what} still busy after {timeout_s:g} s: cancelled")
+    for task in done:
+        task.result()  # raises what went wrong
 
 
 async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
@@ -150,7 +192,9 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
                     if d["present"] and d["state"] in ("idle", "locked")}
             return devices <= seen
 
+        say("signed in; waiting for the devices")
         await wait_until(all_present, 180, f"all {len(devices)} devices present and idle")
+        say("devices present; opening the WebSockets")
         stop_live = asyncio.Event()
         live_tasks = []
         for b in browsers:  # one after another, as browsers open the console
@@ -165,6 +209,7 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
             return all(b.live.connected.is_set() for b in browsers)
 
         await wait_until(all_connected, 60, "every WebSocket's hello")
+        say("WebSockets open; starting the runs")
         for b in browsers:
             body = {"routine_id": routine_id, "patient_id": b.patient_id, "controller": "paper",
                     "resistance_sensitivity": 0.0}
@@ -175,17 +220,21 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
         stop_rest = asyncio.Event()
         sampler.mark()
         out.started = time.monotonic()
+        say(f"runs started; measuring for {args.seconds:g} s")
         rest = [asyncio.create_task(browse(b, routine_id, out, stop_rest)) for b in browsers]
         while time.monotonic() - out.started < args.seconds:
             await asyncio.sleep(min(5.0, args.seconds - (time.monotonic() - out.started)))
             sampler.sample()
             procs.check_alive()
+            out.lag.append(recorder_lag(procs.workdir, browsers))
+            say(f"recorder behind the gateways by {max(out.lag[-1])} records (worst run)")
         out.ended = time.monotonic()
         sampler.mark()
+        say("window over; stopping the clients and cancelling the runs")
         stop_rest.set()
-        await asyncio.gather(*rest)
+        await finish(rest, 90, "REST browsers")
         stop_live.set()
-        await asyncio.gather(*live_tasks)
+        await finish(live_tasks, 30, "WebSocket clients")
         for b in browsers:  # the therapists stop their runs
             await timed(b.client, out.start_latencies, "POST /api/runs/{run}/cancel", "POST",
                         f"/api/runs/{b.run_id}/cancel", None, (200, 409))
@@ -195,8 +244,9 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
                 out.runs[b.run_id] = (await b.client.get(f"/api/runs/{b.run_id}")).json()
             return all(r["state"] in ("completed", "cancelled", "failed", "interrupted") for r in out.runs.values())
 
-        await wait_until(all_final, 60, "every run to end")
-        await asyncio.sleep(2.0)  # the recorder's last batch (it writes every 100 ms)
+        if await wait_until(all_final, 60, "every run to end (in the webapp)", fatal=False):
+            await asyncio.sleep(2.0)  # the recorder's last batch (it writes every 100 ms)
+        say("runs ended; stopping everything")
     finally:
         for b in browsers:
             if b.client is not None:
@@ -221,12 +271,12 @@ class Loss:
 
 def telemetry_loss(workdir: Path, web_db: Path, out: Outcome) -> list[Loss]:
     losses = []
-    with sqlite3.connect(f"file:{web_db}?mode=ro", uri=True) as web:
+    with read_only(web_db) as web:
         for b in out.browsers:
             run = out.runs[b.run_id]
             stored = {row[0] for row in web.execute("SELECT seq FROM run_records WHERE run_id = ?", (b.run_id,))}
             gaps = json.loads(web.execute("SELECT gaps FROM runs WHERE id = ?", (b.run_id,)).fetchone()[0] or "[]")
-            with sqlite3.connect(f"file:{workdir / f'gateway-{b.device}.sqlite3'}?mode=ro", uri=True) as gw:
+            with read_only(workdir / f"gateway-{b.device}.sqlite3") as gw:
                 rows = gw.execute("SELECT seq, topic, payload FROM records WHERE job_id = ? ORDER BY seq",
                                   (run["job_id"],)).fetchall()
             recorded = {seq for seq, _, _ in rows}
@@ -243,7 +293,8 @@ def telemetry_loss(workdir: Path, web_db: Path, out: Outcome) -> list[Loss]:
 def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, losses: list[Loss]) -> None:
     window = out.ended - out.started
     print(f"\nScale benchmark: {args.devices} devices + gateways, 1 webapp, 1 Zenoh router "
-          f"({'plain' if args.plain_router else 'deploy/zenoh/router.json5: user/password + access control'}), "
+          f"({'plain' if args.plain_router else 'deploy/zenoh/router.json5: user/password + access control'}; "
+          f"gateways in {args.gateway_mode} mode), "
           f"{len(out.browsers)} browsers (WebSocket at {args.hz:g} Hz + REST); window {window:.1f} s; "
           f"{os.cpu_count()} cores")
     print("\n".join(sampler.table()))
@@ -268,6 +319,12 @@ def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, l
           f"{sum(l.gaps_declared for l in losses):5d}")
     print("  gateway: the job's records in the gateway's recording; webapp: stored for the run; missing: in the "
           "first, not the second; serial: state reports lost between device and gateway (device clock holes)")
+    if out.lag:
+        print(f"  the webapp's recorder behind the gateways at the end of the window: worst run {max(out.lag[-1])} "
+              f"records, all runs {sum(out.lag[-1])}")
+    for run in out.runs.values():
+        if run["state"] != "cancelled":  # cancelled is how the benchmark ends them
+            print(f"  run {run['id']} on {run['device_id']}: {run['state']}: {run['reason']}")
 
     expected = args.hz * window
     print(f"\nWebSocket /api/live, each client one device at {args.hz:g} Hz: expected {expected:.0f} state "
@@ -289,6 +346,9 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=60.0, help="the measured window (default 60)")
     parser.add_argument("--hz", type=float, default=10.0, help="each WebSocket's state rate (default 10)")
     parser.add_argument("--plain-router", action="store_true", help="a router without authentication and access control")
+    parser.add_argument("--gateway-mode", choices=("client", "peer"), default="client",
+                        help="the gateways' Zenoh mode: client (docker-compose.yml, default) or peer (gateway/README.md's "
+                             "second gateway on a host)")
     parser.add_argument("--workdir", help="databases and logs (default: a new temporary directory, kept)")
     args = parser.parse_args()
     workdir = Path(args.workdir or tempfile.mkdtemp(prefix="rehap-bench-scale-"))
@@ -305,6 +365,7 @@ def main() -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # even when started with SIGINT ignored (a shell's `&`)
     print(f"workdir {workdir}", flush=True)
     with Processes(workdir) as procs:
         router = start_router(procs, endpoint, None if args.plain_router else zenoh_users, webapp_zenoh)
@@ -314,7 +375,7 @@ def main() -> int:
         sims = [start_sim(procs, f"sim-{d}", sim) for d in devices]
         for device, child in zip(devices, sims):
             auth = [] if args.plain_router else ["--zenoh-user", f"gateway-{device}"]
-            start_gateway(procs, device, sim_address(child), ["--zenoh-mode", "client", "--connect", endpoint, *auth],
+            start_gateway(procs, device, sim_address(child), ["--zenoh-mode", args.gateway_mode, "--connect", endpoint, *auth],
                           env={PASSWORD_ENV: zenoh_users[f"gateway-{device}"]})
         auth = [] if args.plain_router else ["--zenoh-user", "webapp"]
         url = webapp_url(start_webapp(procs, f"sqlite:///{web_db}", ["--connect", endpoint, *auth],
@@ -329,4 +390,8 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print("bench/scale/run.py: interrupted; every process it started was stopped", file=sys.stderr)
+        sys.exit(130)
