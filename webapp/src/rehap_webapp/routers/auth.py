@@ -7,7 +7,7 @@ from typing import Literal
 
 from fastapi import APIRouter, Depends, Request, Response, status
 from pydantic import BaseModel, ConfigDict, Field
-from sqlalchemy import select
+from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from ..auth import (
@@ -86,6 +86,7 @@ def login(body: Login, request: Request, response: Response, db: Session = Depen
     if user is None:
         raise ApiError(401, "wrong user name or password")
     throttle.succeeded(next(iter(limits)))
+    _end_session_of(request, db)
     secret, csrf = new_secret(), new_secret()
     now = time.time()
     expires = now + settings.session_hours * 3600.0
@@ -97,6 +98,14 @@ def login(body: Login, request: Request, response: Response, db: Session = Depen
     response.set_cookie(CSRF_COOKIE, csrf, max_age=max_age, httponly=False, samesite="strict",
                         secure=settings.cookie_secure, path="/")
     return LoginReply(username=user.username, role=user.role, csrf_token=csrf, expires_s=expires)
+
+
+def _end_session_of(request: Request, db: Session) -> None:
+    """A login ends the session whose cookie it arrived with (whoever it was for): the browser
+    gets a new id, and the old one, which someone else may have seen or planted, opens nothing."""
+    cookie = request.cookies.get(SESSION_COOKIE)
+    if cookie:
+        db.execute(delete(WebSession).where(WebSession.secret_hash == hash_secret(cookie)))
 
 
 @router.post("/logout", status_code=status.HTTP_204_NO_CONTENT)
