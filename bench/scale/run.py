@@ -47,9 +47,11 @@ from stack import (Processes, add_users, find_sim, free_port, sim_address, start
                    start_router, start_sim, start_webapp, webapp_url)
 
 from proc_stats import ProcSampler  # noqa: E402
+from profile_summary import summarize  # noqa: E402
 
 PASSWORD_ENV = "REHAP_ZENOH_PASSWORD"  # rehap_gateway.api.zenoh_config's (not imported: that imports zenoh)
 REPORT_PERIOD_US = 10_000  # the device's state reports, 100 Hz (device/PROTOCOL.md, report_rate_hz)
+START_TRIES = 10
 WARMUP_S = 3.0  # after the runs start, before the window: every run is past its start
 # A long routine of small slow cycles, 1 h. On today's device build the paper controller follows it
 # without a fault (bench/scale/README.md: most larger moves trip the stall monitor on the default plant).
@@ -83,6 +85,7 @@ class Outcome:
     runs: dict[int, dict] = field(default_factory=dict)  # run id -> the webapp's run at the end
     errors: list[str] = field(default_factory=list)
     lag: list[list[int]] = field(default_factory=list)  # per sample, per run: gateway's records - webapp's
+    profiles: list[str] = field(default_factory=list)  # profile_summary lines (--py-spy)
 
 
 def read_only(path: Path) -> contextlib.closing[sqlite3.Connection]:
@@ -169,6 +172,21 @@ async def finish(tasks: list[asyncio.Task], timeout_s: float, what: str) -> None
         task.result()  # raises what went wrong
 
 
+async def start_profiles(py_spy: str, procs: Processes, seconds: float) -> list[tuple[Path, asyncio.subprocess.Process]]:
+    """py-spy on the webapp and the first gateway for the window (the router is native code; spawned without
+    preexec_fn: this process has threads by now; py-spy ends by itself after ``seconds``)."""
+    profiles = []
+    for kind in ("webapp", "gateway"):
+        child = next(c for c in procs.children if c.kind == kind)
+        out = procs.workdir / f"profile-{child.name}.raw"
+        spy = await asyncio.create_subprocess_exec(
+            py_spy, "record", "--nonblocking", "-r", "50", "-d", str(int(seconds)), "-f", "raw",
+            "-p", str(child.proc.pid), "-o", str(out),
+            stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
+        profiles.append((out, spy))
+    return profiles
+
+
 async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
                 procs: Processes, sampler: ProcSampler) -> Outcome:
     out = Outcome(browsers=browsers)
@@ -213,8 +231,16 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
         for b in browsers:
             body = {"routine_id": routine_id, "patient_id": b.patient_id, "controller": "paper",
                     "resistance_sensitivity": 0.0}
-            run = await timed(b.client, out.start_latencies, "POST /api/devices/{device}/runs", "POST",
-                              f"/api/devices/{b.device}/runs", body, (201,))
+            for attempt in range(START_TRIES):  # as a therapist presses Start again
+                run = await timed(b.client, out.start_latencies, "POST /api/devices/{device}/runs", "POST",
+                                  f"/api/devices/{b.device}/runs", body, (201, 409, 502, 504))
+                if run.status_code == 201:
+                    break
+                say(f"start on {b.device} refused ({run.status_code} {run.json().get('detail')}); again in 2 s")
+                out.errors.append(f"start on {b.device}: {run.status_code} {run.json().get('detail')}")
+                await asyncio.sleep(2.0)
+            else:
+                raise RuntimeError(f"{b.device} refused {START_TRIES} starts; see {procs.workdir}")
             b.run_id = run.json()["id"]
         await asyncio.sleep(WARMUP_S)
         stop_rest = asyncio.Event()
@@ -222,6 +248,7 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
         out.started = time.monotonic()
         say(f"runs started; measuring for {args.seconds:g} s")
         rest = [asyncio.create_task(browse(b, routine_id, out, stop_rest)) for b in browsers]
+        profiles = await start_profiles(args.py_spy, procs, args.seconds) if args.py_spy else []
         while time.monotonic() - out.started < args.seconds:
             await asyncio.sleep(min(5.0, args.seconds - (time.monotonic() - out.started)))
             sampler.sample()
@@ -233,6 +260,13 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
         say("window over; stopping the clients and cancelling the runs")
         stop_rest.set()
         await finish(rest, 90, "REST browsers")
+        for path, spy in profiles:
+            try:
+                await asyncio.wait_for(spy.wait(), 30)
+            except asyncio.TimeoutError:
+                spy.kill()
+            if path.exists():
+                out.profiles.extend(summarize(path))
         stop_live.set()
         await finish(live_tasks, 30, "WebSocket clients")
         for b in browsers:  # the therapists stop their runs
@@ -298,6 +332,9 @@ def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, l
           f"{len(out.browsers)} browsers (WebSocket at {args.hz:g} Hz + REST); window {window:.1f} s; "
           f"{os.cpu_count()} cores")
     print("\n".join(sampler.table()))
+    if out.profiles:
+        print("  where the samples go (py-spy over the window; bench/scale/profile_summary.py):")
+        print("\n".join(out.profiles))
     print(f"\nAPI latency (REST mix, {sum(len(v) for v in out.latencies.values())} requests, "
           f"{sum(len(v) for v in out.latencies.values()) / window:.1f}/s, open loop, {len(out.errors)} errors)")
     print("\n".join(latency_lines(out.latencies)))
@@ -349,6 +386,8 @@ def main() -> int:
     parser.add_argument("--gateway-mode", choices=("client", "peer"), default="client",
                         help="the gateways' Zenoh mode: client (docker-compose.yml, default) or peer (gateway/README.md's "
                              "second gateway on a host)")
+    parser.add_argument("--py-spy", metavar="PATH", help="profile the webapp and a gateway over the window "
+                                                         "with this py-spy binary (not a project dependency)")
     parser.add_argument("--workdir", help="databases and logs (default: a new temporary directory, kept)")
     args = parser.parse_args()
     workdir = Path(args.workdir or tempfile.mkdtemp(prefix="rehap-bench-scale-"))
