@@ -226,6 +226,34 @@ TEST_F(SupervisorTest, EncoderJumpTripsOnAStepNoLinkCanMake) {
   EXPECT_EQ(run(1), FaultCode::kEncoderJump);
 }
 
+// The jump check compares counts in integers below the threshold: it must
+// trip exactly where float(step) > threshold does, at every encoder scale
+// (the thresholds of the large ones are beyond float's integers).
+TEST_F(SupervisorTest, EncoderJumpTripsExactlyWhereTheFloatComparisonDoesAtEveryScale) {
+  const SafetyConfig config;
+  for (const float cpd : {1.0f, 10.0f, 11.377f, 1000.0f, 123456.7f, 1.0e8f}) {
+    const float threshold =
+        std::fmax(static_cast<float>(config.encoder_jump_counts),
+                  config.encoder_jump_speed_deg_s * 0.0025f * cpd);
+    const auto floor_step = static_cast<int32_t>(threshold);
+    for (int32_t step = floor_step - 2; step <= floor_step + 2; ++step) {
+      if (step < 0) continue;
+      const float cpds[2] = {cpd, cpd};
+      Supervisor sup;
+      sup.configure(config, soft_, cpds, 0.0025f);
+      SupervisorInput in;  // motors off: only the encoder checks run
+      in.now_us = 2500;
+      in.link[0].count = 1;
+      ASSERT_EQ(sup.check(in).code, FaultCode::kNone);
+      in.now_us += 2500;
+      in.link[0].count = 1 + step;
+      const bool expected = static_cast<float>(step) > threshold;
+      EXPECT_EQ(sup.check(in).code == FaultCode::kEncoderJump, expected)
+          << "cpd " << cpd << " step " << step << " threshold " << threshold;
+    }
+  }
+}
+
 TEST_F(SupervisorTest, MotionMonitorsSleepWhileTheMotorsAreOff) {
   input_.motors_enabled = false;
   input_.link[0].measured_deg = 200.0f;  // beyond everything

@@ -4,15 +4,15 @@
 namespace rehap::safety {
 
 float LinkLimits::excess_deg(float angle_deg) const {
-  if (angle_deg < min_deg) return min_deg - angle_deg;
-  if (angle_deg > max_deg) return angle_deg - max_deg;
-  if (angle_deg >= min_deg && angle_deg <= max_deg) return 0.0f;
+  if (less(angle_deg, min_deg)) return min_deg - angle_deg;
+  if (greater(angle_deg, max_deg)) return angle_deg - max_deg;
+  if (contains(angle_deg)) return 0.0f;
   return 1.0e30f;  // NaN: never inside
 }
 
 float LinkLimits::clamp(float angle_deg) const {
-  if (angle_deg > max_deg) return max_deg;
-  if (angle_deg >= min_deg) return angle_deg;
+  if (greater(angle_deg, max_deg)) return max_deg;
+  if (greater_equal(angle_deg, min_deg)) return angle_deg;
   return min_deg;  // below the range, or NaN
 }
 

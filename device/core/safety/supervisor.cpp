@@ -1,16 +1,27 @@
 // The safety supervisor; see supervisor.hpp and device/FAULTS.md.
 #include "safety/supervisor.hpp"
 
+#include <cstdint>
+
 namespace rehap::safety {
 
 namespace {
 
-bool positive(float x) { return is_finite(x) && x > 0.0f; }
+bool positive(float x) { return is_finite(x) && greater(x, 0.0f); }
 
 // a - b of two raw counts without signed overflow (a wild count is exactly
 // what the encoder checks exist for).
 int64_t count_step(int32_t a, int32_t b) { return static_cast<int64_t>(a) - static_cast<int64_t>(b); }
 int64_t abs_i64(int64_t x) { return x < 0 ? -x : x; }
+
+// The largest step that float(step) > threshold certainly rejects: floor of
+// the threshold while every count below 2^24 converts exactly, else -1
+// (check the float). A NaN threshold rejects every step.
+int64_t jump_bound(float threshold_counts) {
+  if (is_nan(threshold_counts)) return INT64_MAX;
+  if (less(threshold_counts, 0.0f) || !less(threshold_counts, 16777216.0f)) return -1;
+  return static_cast<int32_t>(threshold_counts);  // float -> int64 would link libgcc's double code
+}
 
 // Microseconds to whole milliseconds, as the thresholds are stated.
 uint32_t elapsed_ms(uint32_t now_us, uint32_t since_us) { return (now_us - since_us) / 1000u; }
@@ -58,8 +69,11 @@ void Supervisor::configure(const SafetyConfig& config, const LinkLimits soft[hal
     counts_per_deg_[i] = counts_per_deg[i];
     const float by_speed = config.encoder_jump_speed_deg_s * pd_period_s * abs_f(counts_per_deg[i]);
     jump_threshold_counts_[i] = max_f(static_cast<float>(config.encoder_jump_counts), by_speed);
+    jump_bound_counts_[i] = jump_bound(jump_threshold_counts_[i]);
+    overspeed_deg_s_[i] = config.overspeed_factor * soft[i].max_speed_deg_s;
     monitors_[i].have_count = false;
   }
+  stall_reference_counts_ = static_cast<float>(config.stall_counts + 1);
   restart_motion_monitors();
 }
 
@@ -84,6 +98,13 @@ void Supervisor::trip(FaultCode code, uint8_t link, float value, uint32_t now_us
   latch(code, link, value, now_us);
 }
 
+// Runs for both links every PD period, so it is written for a CPU without
+// an FPU: every comparison is on the float bits (limits.hpp: the IEEE
+// answers exactly), products of configuration are formed at configure(),
+// and the few float operations left are computed only when their
+// comparison can still change the outcome (each && and || below is of
+// side-effect-free terms, so the order is free). The faults trip exactly
+// where the float expressions in the comments would.
 FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const SupervisorInput& in) {
   LinkMonitors& m = monitors_[i];
   const uint32_t now = in.now_us;
@@ -99,12 +120,15 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
     return r;
   }
   if (m.have_count) {
-    const float step = static_cast<float>(abs_i64(count_step(s.count, m.last_count)));
-    if (step > jump_threshold_counts_[i]) {
+    // float(step) > jump_threshold_counts_: a step within the integer bound
+    // cannot pass it, so the conversion is made only beyond it.
+    const int64_t step = abs_i64(count_step(s.count, m.last_count));
+    if (step > jump_bound_counts_[i] &&
+        greater(static_cast<float>(step), jump_threshold_counts_[i])) {
       m.last_count = s.count;
       position_valid_ = false;
       r.code = FaultCode::kEncoderJump;
-      r.value = step;
+      r.value = static_cast<float>(step);
       return r;
     }
   }
@@ -121,35 +145,36 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
   }
 
   // Position limits: no debounce, so the trip is within this PD period.
-  const float hard_excess = hard_[i].excess_deg(s.measured_deg);
-  if (hard_excess > config_.hard_envelope_margin_deg) {
+  if (greater(hard_[i].excess_deg(s.measured_deg), config_.hard_envelope_margin_deg)) {
     r.code = FaultCode::kHardEnvelope;
     r.value = s.measured_deg;
     return r;
   }
-  const float soft_excess = soft_[i].excess_deg(s.measured_deg);
-  if (soft_excess > config_.soft_limit_margin_deg) {
+  if (greater(soft_[i].excess_deg(s.measured_deg), config_.soft_limit_margin_deg)) {
     r.code = FaultCode::kSoftLimit;
     r.value = s.measured_deg;
     return r;
   }
 
-  const float v_max = soft_[i].max_speed_deg_s;
   const float speed = abs_f(s.measured_velocity_deg_s);
+  const float duty_abs = abs_f(s.duty);
 
   // Runaway: the worm gear cannot be back-driven, so motion against a
   // clear drive means the motor or encoder is reversed.
-  const bool against = s.duty * s.measured_velocity_deg_s < 0.0f &&
-                       abs_f(s.duty) >= config_.runaway_duty &&
-                       speed >= config_.runaway_speed_deg_s;
+  // duty * v < 0 needs opposite sign bits (a product's sign is their XOR).
+  const bool against = greater_equal(duty_abs, config_.runaway_duty) &&
+                       greater_equal(speed, config_.runaway_speed_deg_s) &&
+                       ((control::bits_of(s.duty) ^ control::bits_of(s.measured_velocity_deg_s)) &
+                        0x80000000u) != 0u &&
+                       less(s.duty * s.measured_velocity_deg_s, 0.0f);
   if (m.runaway.update(against, now) >= config_.runaway_time_ms) {
     r.code = FaultCode::kRunaway;
     r.value = s.measured_velocity_deg_s;
     return r;
   }
 
-  const bool too_fast = speed > config_.overspeed_factor * v_max;
-  if (m.overspeed.update(too_fast, now) >= config_.overspeed_time_ms) {
+  // speed > overspeed_factor x v_max
+  if (m.overspeed.update(greater(speed, overspeed_deg_s_[i]), now) >= config_.overspeed_time_ms) {
     r.code = FaultCode::kOverspeed;
     r.value = s.measured_velocity_deg_s;
     return r;
@@ -162,7 +187,7 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
   // stall_rest_time_ms: a slow reference (every smooth move starts and ends
   // slowly, and a heavy leg needs well over stall_duty to be lifted at all)
   // is followed count by count, each count in its own window.
-  const bool pushing = abs_f(s.duty) >= config_.stall_duty;
+  const bool pushing = greater_equal(duty_abs, config_.stall_duty);
   if (pushing && m.stall.active) {
     const int64_t moved = abs_i64(count_step(s.count, m.stall_anchor_count));
     if (moved > static_cast<int64_t>(config_.stall_counts)) {
@@ -171,21 +196,33 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
   }
   if (pushing && !m.stall.active) m.stall_anchor_count = s.count;
   const uint32_t stalled_ms = m.stall.update(pushing, now);
-  const float behind_counts = abs_f(s.reference_deg - s.measured_deg) * abs_f(counts_per_deg_[i]);
-  const bool reference_left = behind_counts > static_cast<float>(config_.stall_counts + 1);
-  if ((reference_left && stalled_ms >= config_.stall_time_ms) || stalled_ms >= config_.stall_rest_time_ms) {
+  // |reference - measured| x |counts per deg| > stall_counts + 1
+  if (stalled_ms >= config_.stall_rest_time_ms ||
+      (stalled_ms >= config_.stall_time_ms &&
+       greater(abs_f(s.reference_deg - s.measured_deg) * abs_f(counts_per_deg_[i]),
+               stall_reference_counts_))) {
     r.code = FaultCode::kStall;
     r.value = s.duty;
     return r;
   }
 
-  // Following error, scaled with commanded speed (LinuxCNC) with a floor.
+  // Following error, scaled with commanded speed (LinuxCNC) with a floor:
+  // error > max(min, at_vmax x |v_cmd| / v_max). An error within the floor
+  // passes whatever the allowance (max_f gives at least the floor, or NaN),
+  // so the allowance and its divide are worked out only beyond it (or for
+  // a NaN floor, which max_f passes over).
   const float error = abs_f(s.reference_deg - s.measured_deg);
-  const float allowed =
-      max_f(config_.following_min_deg,
-            v_max > 0.0f ? config_.following_deg_at_vmax * abs_f(s.reference_velocity_deg_s) / v_max
-                         : config_.following_min_deg);
-  if (m.following.update(error > allowed, now) >= config_.following_time_ms) {
+  bool lagging = false;
+  if (greater(error, config_.following_min_deg) || is_nan(config_.following_min_deg)) {
+    const float v_max = soft_[i].max_speed_deg_s;
+    const float allowed =
+        max_f(config_.following_min_deg,
+              greater(v_max, 0.0f)
+                  ? config_.following_deg_at_vmax * abs_f(s.reference_velocity_deg_s) / v_max
+                  : config_.following_min_deg);
+    lagging = greater(error, allowed);
+  }
+  if (m.following.update(lagging, now) >= config_.following_time_ms) {
     r.code = FaultCode::kFollowingError;
     r.value = s.reference_deg - s.measured_deg;
     return r;

@@ -172,6 +172,12 @@ class Supervisor {
   LinkLimits hard_[hal::kLinkCount];
   float counts_per_deg_[hal::kLinkCount];
   float jump_threshold_counts_[hal::kLinkCount];
+  // Formed once at configure(), not per period: a count step at or below
+  // jump_bound_counts_ is no jump (the float compare is made only above),
+  // overspeed_factor x v_max, and stall_counts + 1 as a float.
+  int64_t jump_bound_counts_[hal::kLinkCount];
+  float overspeed_deg_s_[hal::kLinkCount];
+  float stall_reference_counts_ = 0.0f;
   LinkMonitors monitors_[hal::kLinkCount];
   FaultRecord fault_;
   uint32_t last_host_us_ = 0;
