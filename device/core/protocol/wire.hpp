@@ -40,13 +40,23 @@ class Writer {
   explicit Writer(uint8_t* out) : out_(out) {}
   size_t written() const { return at_; }
 
+  // Each field is stored byte by byte at a position advanced once per
+  // field: a state report is ~60 fields every 10 ms, and a call per byte
+  // (as -Os compiles a loop of put()) costs several times the stores.
   void operator()(const char*, uint8_t v) { put(v); }
   void operator()(const char*, uint16_t v) {
-    put(static_cast<uint8_t>(v & 0xFFu));
-    put(static_cast<uint8_t>(v >> 8));
+    uint8_t* p = out_ + at_;
+    p[0] = static_cast<uint8_t>(v & 0xFFu);
+    p[1] = static_cast<uint8_t>(v >> 8);
+    at_ += 2;
   }
   void operator()(const char*, uint32_t v) {
-    for (int shift = 0; shift < 32; shift += 8) put(static_cast<uint8_t>((v >> shift) & 0xFFu));
+    uint8_t* p = out_ + at_;
+    p[0] = static_cast<uint8_t>(v & 0xFFu);
+    p[1] = static_cast<uint8_t>((v >> 8) & 0xFFu);
+    p[2] = static_cast<uint8_t>((v >> 16) & 0xFFu);
+    p[3] = static_cast<uint8_t>(v >> 24);
+    at_ += 4;
   }
   void operator()(const char* name, float v) {
     uint32_t bits = 0;
@@ -55,7 +65,8 @@ class Writer {
   }
   template <size_t N>
   void operator()(const char*, const char (&text)[N]) {
-    for (size_t i = 0; i < N; ++i) put(static_cast<uint8_t>(text[i]));
+    std::memcpy(out_ + at_, text, N);
+    at_ += N;
   }
   template <class E, class = std::enable_if_t<std::is_enum<E>::value>>
   void operator()(const char*, E v) {
@@ -63,7 +74,7 @@ class Writer {
   }
 
  private:
-  void put(uint8_t byte) { out_[at_++] = byte; }
+  [[gnu::always_inline]] void put(uint8_t byte) { out_[at_++] = byte; }
   uint8_t* out_;
   size_t at_ = 0;
 };
