@@ -301,7 +301,7 @@ void bench_device(rehap::bench::DeviceScenario::Job job, const char* name, uint3
 }
 
 // The executor evaluates both links' reference in one go
-// (device::sample_link_pair); it must give exactly Move::sample's floats.
+// (device::LinkPairMove); it must give exactly Move::sample's floats.
 void check_sample_pair() {
   const float starts[3][2] = {{20.0f, 30.0f}, {40.0f, 55.0f}, {10.0f, 10.0f}};
   const float ends[3][2] = {{40.0f, 55.0f}, {20.0f, 30.0f}, {10.0f, 85.0f}};
@@ -311,7 +311,7 @@ void check_sample_pair() {
     for (int k = -10; k <= 2010; ++k) {
       const float t = static_cast<float>(k) * durations[m] * 0.0005f;
       float p[2], v[2];
-      rehap::device::sample_link_pair(starts[m], ends[m], durations[m], 1.0f / durations[m], t, p, v);
+      rehap::device::LinkPairMove(starts[m], ends[m], durations[m]).sample(t, p, v);
       for (int i = 0; i < 2; ++i) {
         const rehap::control::MoveSample r = rehap::control::Move{starts[m][i], ends[m][i], durations[m]}.sample(t);
         ++checked;
@@ -322,7 +322,7 @@ void check_sample_pair() {
       }
     }
   }
-  put("selfcheck sample_link_pair checked=");
+  put("selfcheck link_pair_move checked=");
   put_u(checked);
   put(" mismatches=");
   put_u(mismatches);

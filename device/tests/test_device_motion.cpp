@@ -3,7 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 
+#include "control/trajectory.hpp"
+#include "device/link_pair_move.hpp"
 #include "device/motion_executor.hpp"
 #include "segment_builder.hpp"
 
@@ -32,6 +35,40 @@ class ExecutorTest : public ::testing::Test {
   MotionQueue queue_;
   MotionExecutor ex_;
 };
+
+// The executor samples both links in one evaluation, with per-motion
+// constants formed once: the same floats as Move::sample, bit for bit.
+TEST(LinkPairMove, SamplesBothLinksAsMoveSampleBitForBit) {
+  const float starts[4][2] = {{20.0f, 30.0f}, {40.0f, 55.0f}, {10.0f, 10.0f}, {-3.3f, 87.1f}};
+  const float ends[4][2] = {{40.0f, 55.0f}, {20.0f, 30.0f}, {10.0f, 85.0f}, {61.7f, 0.2f}};
+  const float durations[4] = {10.0f, 0.4f, 7.3f, 123.456f};
+  const auto bits = [](float x) {
+    uint32_t b;
+    std::memcpy(&b, &x, sizeof b);
+    return b;
+  };
+  for (int m = 0; m < 4; ++m) {
+    const LinkPairMove pair(starts[m], ends[m], durations[m]);
+    for (int k = -10; k <= 2010; ++k) {
+      const float t = static_cast<float>(k) * durations[m] * 0.0005f;
+      float p[2], v[2];
+      pair.sample(t, p, v);
+      for (uint8_t i = 0; i < 2; ++i) {
+        const control::MoveSample r = control::Move{starts[m][i], ends[m][i], durations[m]}.sample(t);
+        ASSERT_EQ(bits(p[i]), bits(r.position_deg)) << "move " << m << " link " << int(i) << " t " << t;
+        ASSERT_EQ(bits(v[i]), bits(r.velocity_deg_s)) << "move " << m << " link " << int(i) << " t " << t;
+      }
+    }
+  }
+  // A finished move (no duration) sits at its end; a NaN time at its start.
+  float p[2], v[2];
+  LinkPairMove(starts[0], ends[0], 0.0f).sample(1.0f, p, v);
+  EXPECT_EQ(p[0], ends[0][0]);
+  EXPECT_EQ(v[1], 0.0f);
+  LinkPairMove(starts[0], ends[0], 10.0f).sample(std::nanf(""), p, v);
+  EXPECT_EQ(p[1], starts[0][1]);
+  EXPECT_EQ(v[0], 0.0f);
+}
 
 TEST_F(ExecutorTest, StillWithoutASegment) {
   EXPECT_FALSE(ex_.start(queue_));

@@ -1,6 +1,7 @@
 // The motion executor; see motion_executor.hpp.
 #include "device/motion_executor.hpp"
 
+#include "control/trajectory.hpp"
 #include "control/units.hpp"
 
 namespace rehap::device {
@@ -27,36 +28,6 @@ float direction_of(float from_deg, float to_deg) {
 }
 
 }  // namespace
-
-void sample_link_pair(const float start_deg[hal::kLinkCount], const float end_deg[hal::kLinkCount],
-                      float duration_s, float inv_duration_s, float t_s,
-                      float position_deg[hal::kLinkCount], float velocity_deg_s[hal::kLinkCount]) {
-  using control::ge_f;
-  using control::is_positive;
-  const bool at_end = !is_positive(duration_s) || ge_f(t_s, duration_s);
-  const float s = t_s * inv_duration_s;
-  if (at_end || !is_positive(s)) {
-    for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-      position_deg[i] = at_end ? end_deg[i] : start_deg[i];
-      velocity_deg_s[i] = 0.0f;
-    }
-    return;
-  }
-  // Both links share the segment's duration: one evaluation of the shape.
-  const control::ShapePoint point = control::trajectory_shape_point(s);
-  for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-    const float delta = end_deg[i] - start_deg[i];
-    position_deg[i] = delta * point.shape + start_deg[i];
-    velocity_deg_s[i] = delta * inv_duration_s * point.rate;
-  }
-}
-
-void sample_link_pair(const float start_deg[hal::kLinkCount], const float end_deg[hal::kLinkCount],
-                      float duration_s, float t_s, float position_deg[hal::kLinkCount],
-                      float velocity_deg_s[hal::kLinkCount]) {
-  const float inv_duration_s = control::is_positive(duration_s) ? 1.0f / duration_s : 0.0f;
-  sample_link_pair(start_deg, end_deg, duration_s, inv_duration_s, t_s, position_deg, velocity_deg_s);
-}
 
 void MotionExecutor::set_limits(const safety::LinkLimits soft[hal::kLinkCount]) {
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) soft_[i] = soft[i];
@@ -138,8 +109,7 @@ bool MotionExecutor::request_resume() {
 }
 
 void MotionExecutor::segment_changed() {
-  segment_duration_s_ = segment_.duration_s();
-  segment_inv_duration_s_ = 1.0f / segment_duration_s_;
+  segment_move_ = LinkPairMove(segment_.start_deg, segment_.end_deg, segment_.duration_s());
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
     segment_direction_[i] = direction_of(segment_.start_deg[i], segment_.end_deg[i]);
   }
@@ -204,13 +174,12 @@ void MotionExecutor::begin_detour(const float from_deg[hal::kLinkCount],
     const float speed = min_f(timing_.backoff_speed_deg_s, soft_[i].max_speed_deg_s);
     duration = max_f(duration, control::shortest_duration_s(to_deg[i] - from_deg[i], speed));
   }
+  detour_ = LinkPairMove(from_deg, to_deg, duration);
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-    detour_[i] = control::Move{from_deg[i], to_deg[i], duration};
     detour_direction_[i] = direction_of(from_deg[i], to_deg[i]);
     reference_deg_[i] = from_deg[i];
     reference_velocity_deg_s_[i] = 0.0f;
   }
-  detour_inv_duration_s_ = 1.0f / duration;
   detour_t_s_ = 0.0f;
   mode_ = Mode::kDetour;
 }
@@ -222,10 +191,9 @@ float MotionExecutor::path_position(uint8_t link) const {
 void MotionExecutor::update_path_reference() {
   const float tau_s = static_cast<float>(tau_us_) * 1.0e-6f;
   // Both links in one evaluation, the same values as Move::position_deg()
-  // and velocity_deg_s() (see sample_link_pair).
+  // and velocity_deg_s() (see LinkPairMove).
   float velocity[hal::kLinkCount];
-  sample_link_pair(segment_.start_deg, segment_.end_deg, segment_duration_s_, segment_inv_duration_s_, tau_s,
-                   reference_deg_, velocity);
+  segment_move_.sample(tau_s, reference_deg_, velocity);
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) reference_velocity_deg_s_[i] = velocity[i] * lambda_;
 }
 
@@ -245,10 +213,9 @@ void MotionExecutor::step(uint32_t dt_us, MotionQueue& queue) {
 
     case Mode::kDetour: {
       detour_t_s_ += dt_s;
-      const float duration = detour_[0].duration_s;
-      if (detour_t_s_ >= duration) {
+      if (detour_t_s_ >= detour_.duration_s()) {
         for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
-          hold_deg_[i] = detour_[i].end_deg;
+          hold_deg_[i] = detour_.end_deg(i);
           reference_deg_[i] = hold_deg_[i];
           reference_velocity_deg_s_[i] = 0.0f;
         }
@@ -272,11 +239,7 @@ void MotionExecutor::step(uint32_t dt_us, MotionQueue& queue) {
         }
         return;
       }
-      // begin_detour() gives both links one duration: one evaluation.
-      const float start[hal::kLinkCount] = {detour_[0].start_deg, detour_[1].start_deg};
-      const float end[hal::kLinkCount] = {detour_[0].end_deg, detour_[1].end_deg};
-      sample_link_pair(start, end, duration, detour_inv_duration_s_, detour_t_s_, reference_deg_,
-                       reference_velocity_deg_s_);
+      detour_.sample(detour_t_s_, reference_deg_, reference_velocity_deg_s_);
       return;
     }
 

@@ -26,35 +26,12 @@
 
 #include <cstdint>
 
-#include "control/trajectory.hpp"
+#include "device/link_pair_move.hpp"
 #include "device/motion_queue.hpp"
 #include "device/segment.hpp"
 #include "safety/limits.hpp"
 
 namespace rehap::device {
-
-// Move::sample() (control/trajectory.hpp) for the two links of one motion
-// at once. Both links of a segment (or of a detour) share its duration, so
-// s, its powers and the shape are the same for both: they are computed
-// once, and only the three operations that use a link's own delta are done
-// per link, the same operations in the same order as Move::sample, so the
-// results are the same floats (bench/firmware_cycles checks them against
-// Move::sample bit for bit). Position and velocity only.
-// inv_duration_s must be 1.0f / duration_s (computed once per motion).
-void sample_link_pair(const float start_deg[hal::kLinkCount], const float end_deg[hal::kLinkCount],
-                      float duration_s, float inv_duration_s, float t_s,
-                      float position_deg[hal::kLinkCount], float velocity_deg_s[hal::kLinkCount]);
-
-// Move::sample() (control/trajectory.hpp) for the two links of one motion
-// at once. Both links of a segment (or of a detour) share its duration, so
-// s, its powers and the shape are the same for both: they are computed
-// once, and only the three operations that use a link's own delta are done
-// per link, the same operations in the same order as Move::sample, so the
-// results are the same floats (bench/firmware_cycles checks them against
-// Move::sample bit for bit). Position and velocity only.
-void sample_link_pair(const float start_deg[hal::kLinkCount], const float end_deg[hal::kLinkCount],
-                      float duration_s, float t_s, float position_deg[hal::kLinkCount],
-                      float velocity_deg_s[hal::kLinkCount]);
 
 struct MotionTiming {
   // Hold and resume ramps of the path clock, from full speed.
@@ -145,7 +122,9 @@ class MotionExecutor {
   float ramp_t_s_ = 0.0f;
   float ramp_duration_s_ = 0.0f;
 
-  control::Move detour_[hal::kLinkCount] = {};
+  // The current segment's motion (formed when it starts) and the detour's.
+  LinkPairMove segment_move_;
+  LinkPairMove detour_;
   float detour_t_s_ = 0.0f;
   bool off_path_ = false;
   bool resume_after_detour_ = false;
@@ -158,10 +137,6 @@ class MotionExecutor {
   // set (the PD task asks for it every period).
   float segment_direction_[hal::kLinkCount] = {0.0f, 0.0f};
   float detour_direction_[hal::kLinkCount] = {0.0f, 0.0f};
-  // The segment's and the detour's duration and its reciprocal.
-  float segment_duration_s_ = 0.0f;
-  float segment_inv_duration_s_ = 0.0f;
-  float detour_inv_duration_s_ = 0.0f;
 
   uint32_t segments_completed_ = 0;
   uint32_t last_completed_id_ = 0;

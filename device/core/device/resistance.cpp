@@ -8,7 +8,18 @@ namespace rehap::device {
 
 using safety::abs_f;
 using safety::is_finite;
-using safety::sign_f;
+
+namespace {
+
+// x * sign_f(v) (control/units.hpp's sign): a multiply by +1 or -1 is exact,
+// so only a zero or NaN sign needs the real product.
+float along(float x, float v) {
+  if (control::is_positive(v)) return x;
+  if (control::is_negative(v)) return control::from_bits(control::bits_of(x) ^ 0x80000000u);
+  return x * 0.0f;
+}
+
+}  // namespace
 
 bool ResistanceConfig::valid() const {
   for (const LinkResistance& l : link) {
@@ -81,7 +92,7 @@ bool ResistanceDetector::update(uint8_t link, uint32_t now_us, bool moving, floa
   const float duty_abs = abs_f(duty);
   const float predicted_abs = abs_f(predicted_duty);
   const float excess = duty_abs - predicted_abs;
-  const float lag = (reference_deg - measured_deg) * control::sign_f(reference_velocity_deg_s);
+  const float lag = along(reference_deg - measured_deg, reference_velocity_deg_s);
 
   // Stopped: judged over the whole window, not per sample, so it also
   // works at CPM speeds where the reference moves a count every few periods.
@@ -91,7 +102,7 @@ bool ResistanceDetector::update(uint8_t link, uint32_t now_us, bool moving, floa
     still_measured_deg_[link] = measured_deg;
     still_reference_deg_[link] = reference_deg;
   } else if ((now_us - still_since_us_[link]) / 1000u >= config_.stopped_ms &&
-             gt_f(abs_f(reference_deg - still_reference_deg_[link]), 2.0f * config_.still_deg) &&
+             gt_f(abs_f(reference_deg - still_reference_deg_[link]), stopped_reference_deg_) &&
              ge_f(duty_abs, predicted_abs) && control::is_positive(duty * reference_velocity_deg_s)) {
     return trip(link, excess, lag, Signal::kStopped);
   }

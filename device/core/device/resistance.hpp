@@ -84,6 +84,7 @@ class ResistanceDetector {
  public:
   void configure(const ResistanceConfig& config) {
     config_ = config;
+    stopped_reference_deg_ = 2.0f * config.still_deg;
     reset();
   }
   const ResistanceConfig& config() const { return config_; }
@@ -110,6 +111,7 @@ class ResistanceDetector {
   bool trip(uint8_t link, float excess, float lag, Signal signal);
 
   ResistanceConfig config_;
+  float stopped_reference_deg_ = 2.0f * ResistanceConfig{}.still_deg;  // 2 x still_deg, per configure()
   bool active_[hal::kLinkCount] = {false, false};
   uint32_t since_us_[hal::kLinkCount] = {0, 0};
   // The "stopped" window: where the link and its reference were when the
