@@ -83,7 +83,8 @@ class Outcome:
     start_latencies: dict[str, list[float]] = field(default_factory=dict)
     browsers: list[Browser] = field(default_factory=list)
     runs: dict[int, dict] = field(default_factory=dict)  # run id -> the webapp's run at the end
-    errors: list[str] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)  # REST calls of the mix that failed
+    refused_starts: list[str] = field(default_factory=list)
     lag: list[list[int]] = field(default_factory=list)  # per sample, per run: gateway's records - webapp's
     profiles: list[str] = field(default_factory=list)  # profile_summary lines (--py-spy)
 
@@ -105,7 +106,7 @@ def recorder_lag(workdir: Path, browsers: list[Browser]) -> list[int]:
     return lags
 
 
-def request_for(label: str, b: Browser, routine_id: int) -> tuple[str, str, object]:
+def request_for(label: str, b: Browser) -> tuple[str, str, object]:
     method, path = label.split(" ", 1)
     path = path.format(device=b.device, run=b.run_id)
     if path == "/api/runs?patient_id":
@@ -114,7 +115,7 @@ def request_for(label: str, b: Browser, routine_id: int) -> tuple[str, str, obje
     return method, path, body
 
 
-async def browse(b: Browser, routine_id: int, out: Outcome, stop: asyncio.Event) -> None:
+async def browse(b: Browser, out: Outcome, stop: asyncio.Event) -> None:
     """The browser's REST calls, open loop: each at its own time, whether or not the last one answered."""
     rng = random.Random(b.index)
     pending: set[asyncio.Task] = set()
@@ -122,7 +123,7 @@ async def browse(b: Browser, routine_id: int, out: Outcome, stop: asyncio.Event)
 
     async def one(label: str, delay: float) -> None:
         await asyncio.sleep(delay)
-        method, path, body = request_for(label, b, routine_id)
+        method, path, body = request_for(label, b)
         try:
             await timed(b.client, out.latencies, label, method, path, body)
         except Exception as error:  # counted and shown, never hidden
@@ -237,7 +238,7 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
                 if run.status_code == 201:
                     break
                 say(f"start on {b.device} refused ({run.status_code} {run.json().get('detail')}); again in 2 s")
-                out.errors.append(f"start on {b.device}: {run.status_code} {run.json().get('detail')}")
+                out.refused_starts.append(f"{b.device}: {run.status_code} {run.json().get('detail')}")
                 await asyncio.sleep(2.0)
             else:
                 raise RuntimeError(f"{b.device} refused {START_TRIES} starts; see {procs.workdir}")
@@ -247,7 +248,7 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
         sampler.mark()
         out.started = time.monotonic()
         say(f"runs started; measuring for {args.seconds:g} s")
-        rest = [asyncio.create_task(browse(b, routine_id, out, stop_rest)) for b in browsers]
+        rest = [asyncio.create_task(browse(b, out, stop_rest)) for b in browsers]
         profiles = await start_profiles(args.py_spy, procs, args.seconds) if args.py_spy else []
         while time.monotonic() - out.started < args.seconds:
             await asyncio.sleep(min(5.0, args.seconds - (time.monotonic() - out.started)))
@@ -342,6 +343,8 @@ def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, l
     print("\n".join(latency_lines(out.start_latencies)[:-1]))
     for error in out.errors[:5]:
         print(f"  error: {error}")
+    for refusal in out.refused_starts:
+        print(f"  a start refused (tried again): {refusal}")
 
     print("\nTelemetry loss per run (goal 0)")
     print(f"  {'device':10s} {'run':10s} {'gateway':>8s} {'webapp':>8s} {'missing':>8s} {'extra':>6s} "

@@ -69,8 +69,10 @@ async def timed(api: httpx.AsyncClient, latencies: dict[str, list[float]], label
                 body: object = None, expect: tuple[int, ...] = (200,)) -> httpx.Response:
     """One request, its latency (ms) appended under ``label``; an unexpected status is an error."""
     t0 = time.perf_counter()
-    reply = await api.request(method, path, json=body)
-    latencies.setdefault(label, []).append((time.perf_counter() - t0) * 1000)
+    try:
+        reply = await api.request(method, path, json=body)
+    finally:  # a request that failed took its time too: never left out of the figures
+        latencies.setdefault(label, []).append((time.perf_counter() - t0) * 1000)
     if reply.status_code not in expect:
         raise RuntimeError(f"{method} {path}: {reply.status_code} {reply.text[:500]}")
     return reply
