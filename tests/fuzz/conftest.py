@@ -61,7 +61,7 @@ def web(tmp_path) -> Iterator[Any]:
 class Served:
     """The app behind uvicorn on 127.0.0.1, as `rehap web --no-zenoh` runs it."""
 
-    def __init__(self, data_dir: Path, **settings: Any) -> None:
+    def __init__(self, data_dir: Path, log_level: str = "warning", access_log: bool = False, **settings: Any) -> None:
         import uvicorn
 
         from rehap_webapp.app import create_app
@@ -76,7 +76,7 @@ class Served:
         self.listener = socket.create_server(("127.0.0.1", 0))
         self.port = self.listener.getsockname()[1]
         self.url = f"http://127.0.0.1:{self.port}"
-        self.server = uvicorn.Server(uvicorn.Config(self.app, log_level="warning", access_log=False,
+        self.server = uvicorn.Server(uvicorn.Config(self.app, log_level=log_level, access_log=access_log,
                                                     ws="websockets-sansio", lifespan="on"))
         self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.listener]}, daemon=True)
         self.thread.start()

@@ -19,5 +19,6 @@ cheap_dummy_hash = _shared.cheap_dummy_hash
 routes = _shared.routes
 PASSWORDS = _shared.PASSWORDS
 PATIENT = _shared.PATIENT
+Served = _shared.Served
 web = _shared.web
 served = _shared.served
