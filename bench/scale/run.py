@@ -207,7 +207,7 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
 
         async def all_present() -> bool:
             procs.check_alive()
-            seen = {d["id"] for d in (await first.get("/api/devices")).json()
+            seen = {d["id"] for d in (await timed(first, {}, "", "GET", "/api/devices")).json()
                     if d["present"] and d["state"] in ("idle", "locked")}
             return devices <= seen
 
@@ -276,7 +276,7 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
 
         async def all_final() -> bool:
             for b in browsers:
-                out.runs[b.run_id] = (await b.client.get(f"/api/runs/{b.run_id}")).json()
+                out.runs[b.run_id] = (await timed(b.client, {}, "", "GET", f"/api/runs/{b.run_id}")).json()
             return all(r["state"] in ("completed", "cancelled", "failed", "interrupted") for r in out.runs.values())
 
         if await wait_until(all_final, 60, "every run to end (in the webapp)", fatal=False):

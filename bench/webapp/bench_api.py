@@ -36,7 +36,8 @@ async def measure(url: str, args: argparse.Namespace) -> None:
     headers = {"Authorization": f"Bearer {token}"}
     async with httpx.AsyncClient(base_url=url, timeout=10, headers=headers) as api:
         deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not [d for d in (await api.get("/api/devices")).json() if d["present"]]:
+        while time.monotonic() < deadline and not [d for d in (await timed(api, {}, "", "GET", "/api/devices")).json()
+                                                   if d["present"]]:
             await asyncio.sleep(0.1)
         await api.post("/api/patients", json={"name": "Bench", "height_m": 1.7, "weight_kg": 70, "side": "left"})
         stop = asyncio.Event()
