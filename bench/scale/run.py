@@ -212,7 +212,7 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
             return devices <= seen
 
         say("signed in; waiting for the devices")
-        await wait_until(all_present, 180, f"all {len(devices)} devices present and idle")
+        await wait_until(all_present, 300, f"all {len(devices)} devices present and idle")
         say("devices present; opening the WebSockets")
         stop_live = asyncio.Event()
         live_tasks = []
@@ -279,7 +279,7 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
                 out.runs[b.run_id] = (await timed(b.client, {}, "", "GET", f"/api/runs/{b.run_id}")).json()
             return all(r["state"] in ("completed", "cancelled", "failed", "interrupted") for r in out.runs.values())
 
-        if await wait_until(all_final, 60, "every run to end (in the webapp)", fatal=False):
+        if await wait_until(all_final, 120, "every run to end (in the webapp)", fatal=False):
             await asyncio.sleep(2.0)  # the recorder's last batch (it writes every 100 ms)
         say("runs ended; stopping everything")
     finally:
