@@ -2,7 +2,8 @@
 
 ``mark()`` at the start and at the end of the measured window; ``sample()`` in between (RSS, the
 load average). CPU is user + system time of every thread of the process over the window, in % of
-one core; RSS is the resident set at the end of the window, peak the largest sampled.
+one core; RSS is the resident set at the end of the window, peak the largest sampled; threads
+(OS threads, Zenoh's included) at the end of the window.
 """
 
 from __future__ import annotations
@@ -20,11 +21,10 @@ def cpu_ticks(pid: int | str) -> int:
     return int(fields[11]) + int(fields[12])  # utime, stime (fields 14 and 15 of stat(5))
 
 
-def rss_kib(pid: int | str) -> int:
-    for line in open(f"/proc/{pid}/status"):
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    return 0
+def status(pid: int | str) -> tuple[int, int]:
+    """(VmRSS in KiB, threads) from /proc/PID/status."""
+    fields = dict(line.split(":", 1) for line in open(f"/proc/{pid}/status") if ":" in line)
+    return int(fields.get("VmRSS", "0 kB").split()[0]), int(fields["Threads"])
 
 
 def machine_ticks() -> tuple[int, int]:
@@ -39,6 +39,7 @@ class ProcSampler:
     children: list  # stack.Child: kind, name, proc
     marks: list[tuple[float, dict[str, int], tuple[int, int]]] = field(default_factory=list)
     rss: dict[str, int] = field(default_factory=dict)  # name -> at the last sample
+    threads: dict[str, int] = field(default_factory=dict)  # name -> at the last sample
     peak: dict[str, int] = field(default_factory=dict)
     load: list[float] = field(default_factory=list)
 
@@ -52,7 +53,7 @@ class ProcSampler:
 
     def sample(self) -> None:
         for name, (_, pid) in self._pids().items():
-            self.rss[name] = rss_kib(pid)
+            self.rss[name], self.threads[name] = status(pid)
             self.peak[name] = max(self.peak.get(name, 0), self.rss[name])
         self.load.append(os.getloadavg()[0])
 
@@ -63,7 +64,7 @@ class ProcSampler:
         for name, (kind, _) in self._pids().items():
             kinds.setdefault(kind, []).append(name)
         lines = [f"  {'kind':14s} {'n':>3s} {'CPU % core':>11s} {'per proc':>9s} {'RSS MiB':>9s} {'per proc':>9s} "
-                 f"{'peak MiB':>9s}"]
+                 f"{'peak MiB':>9s} {'threads':>8s}"]
         total_cpu = total_rss = total_peak = 0.0
         for kind in (*KINDS, "bench (load)"):
             names = kinds.get(kind, [])
@@ -72,8 +73,9 @@ class ProcSampler:
             cpu = [100 * (end[n] - start[n]) / TICKS / seconds for n in names]
             rss = [self.rss[n] / 1024 for n in names]
             peak = sum(self.peak[n] for n in names) / 1024
+            threads = sum(self.threads[n] for n in names)
             lines.append(f"  {kind:14s} {len(names):3d} {sum(cpu):11.1f} {statistics.mean(cpu):9.2f} {sum(rss):9.1f} "
-                         f"{statistics.mean(rss):9.1f} {peak:9.1f}")
+                         f"{statistics.mean(rss):9.1f} {peak:9.1f} {threads:8d}")
             if kind in KINDS:
                 total_cpu, total_rss, total_peak = total_cpu + sum(cpu), total_rss + sum(rss), total_peak + peak
         lines.append(f"  {'Rehap total':14s} {'':3s} {total_cpu:11.1f} {'':9s} {total_rss:9.1f} {'':9s} {total_peak:9.1f}"
