@@ -230,7 +230,7 @@ def run_micro(reports: int, db: str) -> dict[str, float]:
     import zenoh
 
     from rehap_gateway.api.server import GatewayServer
-    from rehap_gateway.api.zenoh_config import ZenohSettings, build_config, build_gateway_config
+    from rehap_gateway.api.zenoh_config import ZenohSettings, build_config
     from rehap_gateway.connection import ConnectionState, DeviceIdentity
     from rehap_gateway.link import DeviceLink
     from rehap_gateway.protocol import PROTOCOL_HASH, DeviceState, StateReport, encode_message_frame
@@ -238,7 +238,7 @@ def run_micro(reports: int, db: str) -> dict[str, float]:
     from rehap_gateway.service import GatewayService
 
     port = _free_port()
-    router = zenoh.open(build_gateway_config(ZenohSettings.for_gateway(listen=[f"tcp/127.0.0.1:{port}"])))
+    router = zenoh.open(build_config(ZenohSettings.for_gateway(listen=[f"tcp/127.0.0.1:{port}"])))
     client = zenoh.open(build_config(ZenohSettings.for_client([f"tcp/127.0.0.1:{port}"])))
     got = [0]
     sub = client.declare_subscriber(f"rehap/{DEVICE}/state", lambda s: got.__setitem__(0, got[0] + 1))

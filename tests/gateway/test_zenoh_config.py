@@ -15,7 +15,6 @@ from rehap_gateway.api.zenoh_config import (
     ZenohSettings,
     add_zenoh_arguments,
     build_config,
-    build_gateway_config,
     load_config_file,
     settings_from_args,
 )
@@ -59,47 +58,6 @@ def _write(tmp_path, text: str):
 
 
 SCOUTING_OFF = "scouting: {multicast: {enabled: false}, gossip: {enabled: false}}"
-
-
-def test_the_gateway_session_runs_without_qos_unless_its_config_file_decides(tmp_path) -> None:
-    config = build_gateway_config(ZenohSettings.for_gateway(listen=["tcp/127.0.0.1:7500"]))
-    _assert_scouting_off(config)
-    assert _get(config, "transport/unicast/qos/enabled") is False
-    assert _get(build_config(ZenohSettings.for_client()), "transport/unicast/qos/enabled") is True  # clients: zenoh's default
-    path = _write(tmp_path, "{mode: 'router', listen: {endpoints: ['tcp/127.0.0.1:7500']}, "
-                            f"{SCOUTING_OFF}, transport: {{unicast: {{qos: {{enabled: true}}}}}}}}")
-    assert _get(build_gateway_config(ZenohSettings(mode=None, config_file=path)), "transport/unicast/qos/enabled") is True
-
-
-def test_without_qos_a_default_client_still_gets_puts_and_a_reply_too_large_for_one_batch() -> None:
-    import threading
-
-    port = free_port()
-    router = zenoh.open(build_gateway_config(ZenohSettings.for_gateway(listen=[endpoint(port)])))
-    client = zenoh.open(build_config(ZenohSettings.for_client([endpoint(port)])))
-    big = bytes(range(256)) * 1200  # 300 KB: fragmented (batches are at most 64 KiB)
-    got: list[bytes] = []
-    arrived = threading.Event()
-    try:
-        queryable = router.declare_queryable("rehap/qos/history", lambda query: (query.reply("rehap/qos/history", big),
-                                                                                 query.drop()))
-        subscriber = client.declare_subscriber("rehap/qos/state", lambda sample: (got.append(sample.payload.to_bytes()),
-                                                                                  arrived.set()))
-        publisher = router.declare_publisher("rehap/qos/state", express=True,
-                                             congestion_control=zenoh.CongestionControl.DROP)
-        for _ in range(100):  # until the subscription has reached the router
-            publisher.put(b"state")
-            if arrived.wait(0.1):
-                break
-        assert got and got[0] == b"state"
-        replies = [reply.ok.payload.to_bytes() for reply in client.get("rehap/qos/history", timeout=10.0) if reply.ok]
-        assert replies == [big]
-        publisher.undeclare()
-        subscriber.undeclare()
-        queryable.undeclare()
-    finally:
-        client.close()
-        router.close()
 
 
 @pytest.mark.parametrize(

@@ -6,9 +6,14 @@
   puts run on the device loop, and a slow or stuck subscriber must never
   stall it (heartbeats, supervision). Nothing is lost for all that: it is
   recorded first, a drop shows as a jump in ``seq``, and the client refills
-  it from history. Events are declared at a higher priority than state,
-  which counts only where QoS is on (:func:`serve` turns it off for the
-  gateway's session: ``zenoh_config.build_gateway_config``);
+  it from history. The publishers are not ``express``: through a separate
+  router (the compose deployment: the gateway a client of it) express puts
+  with congestion drop stopped reaching every subscriber for good after
+  10-40 s at 100 Hz on a loaded machine (zenoh 1.10.2; tests/faults,
+  test_router_restart and the rest), while commands still worked, so the
+  webapp saw a run stuck "running". Events go at a higher priority than state (QoS stays
+  on: turning it off saved no CPU once delivery was checked,
+  bench/gateway/qos_delivery.py);
 - the ``cmd`` queryable parses a :class:`~.models.Command`, awaits the
   service's ``command()`` on the service's event loop and replies with a
   :class:`~.models.CommandReply` (a payload that is not a command is refused
@@ -49,7 +54,7 @@ from .models import (
     HistoryReply,
     parse_command,
 )
-from .zenoh_config import ZenohSettings, build_gateway_config
+from .zenoh_config import ZenohSettings, build_config
 
 __all__ = ["DeviceService", "GatewayServer", "serve"]
 
@@ -113,16 +118,16 @@ class GatewayServer:
         self._publishers = {
             "state": self.session.declare_publisher(
                 self.keys.state, encoding=_JSON, reliability=reliable,
-                congestion_control=zenoh.CongestionControl.DROP, express=True,
+                congestion_control=zenoh.CongestionControl.DROP,
             ),
             "event": self.session.declare_publisher(
                 self.keys.event, encoding=_JSON, reliability=reliable,
-                congestion_control=zenoh.CongestionControl.DROP, express=True,
+                congestion_control=zenoh.CongestionControl.DROP,
                 priority=zenoh.Priority.INTERACTIVE_HIGH,
             ),
             "job": self.session.declare_publisher(
                 self.keys.job, encoding=_JSON, reliability=reliable,
-                congestion_control=zenoh.CongestionControl.DROP, express=True,
+                congestion_control=zenoh.CongestionControl.DROP,
             ),
         }
         self._declared.extend(self._publishers.values())
@@ -336,14 +341,12 @@ async def serve(
     db_path: str | Path | None = None,
     recorder: Recorder | None = None,
 ) -> AsyncIterator[GatewayServer]:
-    """Open a session (from ``settings``, Zenoh's QoS off unless a config
-    file says otherwise: :func:`~.zenoh_config.build_gateway_config`), a
-    recording (at ``db_path``) and serve ``service`` until the block exits;
-    everything is closed after."""
+    """Open a session (from ``settings``), a recording (at ``db_path``) and
+    serve ``service`` until the block exits; everything is closed after."""
     own_recorder = recorder is None and db_path is not None
     if own_recorder:
         recorder = Recorder(db_path, device_id=device_id)  # type: ignore[arg-type]
-    session = zenoh.open(build_gateway_config(settings))
+    session = zenoh.open(build_config(settings))
     server = GatewayServer(service, session, device_id, recorder=recorder)
     try:
         await server.start()

@@ -32,7 +32,6 @@ __all__ = [
     "ZenohSettings",
     "add_zenoh_arguments",
     "build_config",
-    "build_gateway_config",
     "load_config_file",
     "settings_from_args",
 ]
@@ -193,29 +192,6 @@ def build_config(settings: ZenohSettings | None = None) -> zenoh.Config:
         config.insert_json5(f"transport/link/tls/{key}", json.dumps(value))
     _check_scouting_off(config, origin)
     _check_endpoints(config, origin)
-    return config
-
-
-def build_gateway_config(settings: ZenohSettings | None = None) -> zenoh.Config:
-    """The gateway's own session: :func:`build_config` with Zenoh's QoS off
-    (``transport/unicast/qos/enabled: false``) unless a config file decides.
-
-    Why: with QoS on, every put is handed to Zenoh's transmission thread,
-    which wakes 2-3 times per message; with it off, the put writes the
-    batch on the calling thread. At 100 state reports a second that is the
-    largest single cost left in the gateway (bench/gateway/README.md: about
-    100 us of CPU per report on the reference VM). What it costs: no
-    priorities on the gateway's links (events no longer overtake state in a
-    congested queue; both are recorded first and refilled from history by
-    ``seq``, so nothing is lost). Reliability, congestion control per
-    message (commands: reliable, block) and fragmentation are unchanged.
-    QoS is negotiated per link, so clients need not change; a
-    ``--zenoh-config`` file keeps its own ``qos`` setting (or zenoh's
-    default, on)."""
-    settings = settings or ZenohSettings.for_gateway()
-    config = build_config(settings)
-    if not settings.config_file:
-        config.insert_json5("transport/unicast/qos/enabled", "false")
     return config
 
 
