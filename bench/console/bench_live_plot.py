@@ -1,7 +1,7 @@
 """The console's main thread during a run's live plot at 20 Hz.
 
 Starts the real stack (rehap-sim + gateway + webapp on 127.0.0.1, as the
-browser tests do: tests/console/conftest.py), signs in with Debian's
+browser tests do: tests/console/console_harness.py), signs in with Debian's
 chromium, runs a routine of about 15 s with the "paper" controller from the
 editor page, and reports what the page's main thread went through while the
 live plot drew: the longest task (PerformanceObserver "longtask": any task
@@ -23,7 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests/console"))
 
-import conftest as harness  # noqa: E402  (the browser tests' stack and helpers)
+import console_harness as harness  # noqa: E402  (the browser tests' stack and helpers)
 
 ROUTINE = "; bench: 15 s of small slow moves\nrepeat 3\n  t2a2b3\n  d0.5\n  t2a0.5b0.5\n  d0.5\nend\n"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 
-from conftest import ROOT
+from console_harness import ROOT
 
 
 def test_the_language_is_kept_per_user(web) -> None:

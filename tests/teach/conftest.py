@@ -1,7 +1,7 @@
-"""Fixtures for teach mode: the webapp's own (tests/webapp/conftest.py, loaded
-under another name so both directories keep their ``conftest``), a patient,
-and helpers that speak viser's wire format (msgpack client -> server;
-zstd-compressed msgpack windows server -> client)."""
+"""Fixtures for teach mode: a webapp (no Zenoh) whose shutdown must stop
+viser, the therapist, a patient. The helpers live in teach_harness.py (a
+module of its own name: tests/teach and tests/console collect together) and
+are re-exported here for tests that load this file by its path (tests/fuzz)."""
 
 from __future__ import annotations
 
@@ -10,21 +10,17 @@ import sys
 from pathlib import Path
 from typing import Any, Iterator
 
-import msgspec
 import pytest
-import zstandard
 
-_spec = importlib.util.spec_from_file_location("webapp_test_fixtures", Path(__file__).parents[1] / "webapp" / "conftest.py")
-webapp_fixtures = importlib.util.module_from_spec(_spec)
-sys.modules["webapp_test_fixtures"] = webapp_fixtures
-_spec.loader.exec_module(webapp_fixtures)
+if "teach_harness" not in sys.modules:  # also when this file is loaded by path, with tests/teach not on sys.path
+    _spec = importlib.util.spec_from_file_location("teach_harness", Path(__file__).with_name("teach_harness.py"))
+    sys.modules["teach_harness"] = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(sys.modules["teach_harness"])
 
-PATIENT = webapp_fixtures.PATIENT  # femur 0..60, tibia 0..90, 10 deg/s each; 1.70 m
-make_web = webapp_fixtures.make_web
-free_port = webapp_fixtures.free_port
-wait_for = webapp_fixtures.wait_for
-PASSWORDS = webapp_fixtures.PASSWORDS
-cheap_argon2 = webapp_fixtures.cheap_argon2
+from teach_harness import (  # noqa: E402, F401  (cheap_argon2: an autouse fixture; the rest re-exported)
+    PASSWORDS, PATIENT, camera_message, cheap_argon2, client_message, free_port, make_web, server_messages,
+    viser_subprotocol, wait_for,
+)
 
 
 @pytest.fixture
@@ -45,29 +41,3 @@ def patient_id(therapist) -> int:
     reply = therapist.post("/api/patients", json=PATIENT)
     assert reply.status_code == 201, reply.text
     return reply.json()["id"]
-
-
-def viser_subprotocol() -> str:
-    import viser
-
-    return f"viser-v{viser.__version__}"
-
-
-def client_message(kind: str, **fields: Any) -> bytes:
-    """A client -> server viser message as the browser sends it."""
-    return msgspec.msgpack.encode({"type": kind, **fields})
-
-
-def server_messages(frame: bytes) -> list[dict[str, Any]]:
-    """The messages of one server -> client window."""
-    size = int.from_bytes(frame[0:8], "little")
-    compressed = int.from_bytes(frame[8:16], "little")
-    inner = zstandard.ZstdDecompressor().decompress(frame[16:16 + compressed], max_output_size=size)
-    return list(msgspec.msgpack.decode(inner)["messages"])
-
-
-def camera_message() -> bytes:
-    """What a browser sends first (viser counts a client as connected after it)."""
-    return client_message("ViewerCameraMessage", wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, -2.0, 0.5),
-                          image_height=800, image_width=1280, fov=1.0, near=0.01, far=100.0,
-                          look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0))

@@ -16,7 +16,7 @@ import pytest
 
 from rehap_routines import trajectory
 
-from conftest import PASSWORDS, PATIENT, free_port, wait_for
+from teach_harness import PASSWORDS, PATIENT, free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 SCREENSHOTS = ROOT / "var" / "screenshots"

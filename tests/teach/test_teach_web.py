@@ -16,7 +16,7 @@ import pytest
 from starlette.websockets import WebSocketDisconnect
 
 from rehap_routines import Pose, check, parse_limits, trajectory
-from conftest import PATIENT, camera_message, make_web, client_message, server_messages, viser_subprotocol, wait_for
+from teach_harness import PATIENT, camera_message, make_web, client_message, server_messages, viser_subprotocol, wait_for
 
 ORIGIN = {"origin": "https://testserver"}
 WSS = "wss://testserver/teach"
