@@ -9,15 +9,19 @@ patient's history has sessions to plot.
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import pytest
 
-from conftest import ROOT, SCREENSHOTS, SIZES, new_page, screenshot, sign_in, wait_for
+from rehap_routines import trajectory
+
+from console_harness import ROOT, SCREENSHOTS, SIZES, new_page, screenshot, sign_in, wait_for
 
 SHORT = "; small slow moves the simulated plant follows\nt1a1b1\nd1\nt1a0.5b0.5\nd0.5\n"
 LONG = "t1a1b1\nd3\nt1a0.5b0.5\nd6\n"
 PERF_FILE = ROOT / "var" / "console-perf.json"
+TEACH_PANEL_TIMEOUT_MS = 120_000  # viser's page is 800 kB of script on a software-rendered canvas: slow on a loaded 2-core VM
 
 
 def set_routine(page, text: str) -> None:
@@ -178,6 +182,97 @@ def test_discomfort_holds_the_run_and_is_logged_with_the_angles(page, console) -
     run = console.http.get("/api/runs", params={"patient_id": console.patient_id}).json()[0]
     if run["state"] not in ("completed", "cancelled", "failed", "interrupted"):
         console.http.post(f"/api/runs/{run['id']}/cancel")
+
+
+def _shortest_ms(*moves_deg: float, speed_deg_s: float = 10.0) -> str:
+    """The duration (as written) a taught line takes for these moves at the patient's speed limit."""
+    seconds = max(trajectory.shortest_duration(abs(d), speed_deg_s) for d in moves_deg)
+    return f"{math.ceil(seconds * 1000 - 1e-9) / 1000:g}"
+
+
+def test_teach_mode_moves_the_virtual_leg_and_enter_writes_lines(page, console) -> None:
+    page.set_default_timeout(30_000)  # viser's frame keeps a loaded 2-core VM busy
+    new_routine(page, console, f"taught {time.time():.0f}", "; taught\n")
+    page.click("#tab-teach")
+    frame = page.frame_locator("#teach-frame")
+    frame.get_by_role("button", name="Add position").wait_for(timeout=TEACH_PANEL_TIMEOUT_MS)  # viser, proxied
+    page.wait_for_selector("#teach-status:has-text('Ana Example')")
+    software = frame.locator("#webgl-software-rendering button")  # headless chromium renders WebGL in software
+    if software.count():
+        software.first.click()
+        software.first.wait_for(state="detached")
+    view = page.get_attribute("#teach-status", "data-view")
+    teach = console.app.state.teach
+
+    def pose(femur: float, tibia: float) -> None:
+        assert console.http.post("/api/teach/pose", json={"view": view, "femur_deg": femur,
+                                                          "tibia_deg": tibia}).status_code == 200
+
+    def editor_lines() -> list[str]:
+        return page.evaluate("window.__rehapEditor.state.doc.toString()").strip().splitlines()[1:]
+
+    # Enter with the focus on the page (not in the editor)
+    pose(20, 30)
+    page.click("#teach-status")
+    page.keyboard.press("Enter")
+    assert wait_for(lambda: len(editor_lines()) == 1, 10), editor_lines()
+    # Enter with the focus inside the viser frame (its canvas)
+    pose(50, 10)
+    canvas = frame.locator("canvas[data-engine]")  # three.js's
+    canvas.click(position={"x": 20, "y": canvas.bounding_box()["height"] - 20})
+    assert page.evaluate("document.activeElement.id") == "teach-frame"
+    page.keyboard.press("Enter")
+    assert wait_for(lambda: len(editor_lines()) == 2, 10), editor_lines()
+    # the console's button; and Enter while typing in the editor is a new line there, not a position
+    pose(35, 60)
+    page.click("#teach-add")
+    assert wait_for(lambda: len(editor_lines()) == 3, 10), editor_lines()
+    assert editor_lines() == [f"t{_shortest_ms(20, 30)}a20b30", f"t{_shortest_ms(30, 20)}a50b10",
+                              f"t{_shortest_ms(15, 50)}a35b60"]
+    page.wait_for_selector("#editor-status:has-text('no errors')")  # within the patient's limits, from where they start
+    assert len(teach.views[view].lines) == 3
+    page.wait_for_timeout(1000)  # the ghost legs and the panel redraw
+    screenshot(page, "editor-teach-live-desktop")
+    page.set_viewport_size({"width": SIZES["tablet-portrait"][0], "height": SIZES["tablet-portrait"][1]})
+    page.wait_for_timeout(1500)
+    screenshot(page, "editor-teach-live-tablet-portrait")
+    width = page.evaluate("document.documentElement.scrollWidth")
+    assert width <= SIZES["tablet-portrait"][0], f"the teach page scrolls sideways: {width} px"
+
+
+def test_a_starting_run_is_shown_as_starting_in_both_languages(page, console) -> None:
+    """A run the webapp has recorded but the gateway has not taken (``starting``): its own label,
+    cancel allowed (it forbids a late start), hold, resume and a new run not."""
+    from rehap_webapp.db.models import Run
+
+    routine_id = new_routine(page, console, f"starting {time.time():.0f}", SHORT)
+    with console.app.state.db.sessions() as db:
+        run = Run(job_id=f"web-test-starting-{time.time_ns()}", device_id=console.device_id,
+                  patient_id=console.patient_id, routine_id=routine_id, routine_version=1, controller="paper",
+                  limits={}, state="starting", progress=0.0, planned_s=3.5, segments_total=4, created_by="therapist",
+                  created_s=time.time(), gaps=[])
+        db.add(run)
+        db.commit()
+        run_id = run.id
+    try:
+        for language, label in (("en", "starting"), ("es", "iniciando")):
+            page.select_option("#language-select", language)
+            page.goto(console.url + f"/#/editor/{routine_id}")
+            page.click("#tab-run")
+            page.wait_for_selector(f"#run-state[data-state='starting']:has-text('{label}')")
+            assert page.inner_text("#run-state").endswith(label) and f"{run_id}" in page.inner_text("#run-state")
+            assert page.inner_text("#run-note").strip(), "no word on what starting means"
+            assert page.is_enabled("#run-cancel")
+            assert not page.is_enabled("#run-hold") and not page.is_enabled("#run-resume")
+            assert not page.is_enabled("#run-start")
+            screenshot(page, f"editor-run-starting-{language}-desktop")
+        page.goto(console.url + f"/#/patients/{console.patient_id}")  # the history names it too
+        page.wait_for_selector("main.page .card td:has-text('iniciando')")
+    finally:
+        page.select_option("#language-select", "en")
+        with console.app.state.db.sessions() as db:
+            db.get(Run, run_id).state = "failed"
+            db.commit()
 
 
 def test_capture_mode_jogs_the_simulated_device_and_records_a_line(page, console) -> None:

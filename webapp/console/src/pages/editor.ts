@@ -24,6 +24,7 @@ export interface EditorContext {
   patients: any[];
   patientSelect: HTMLSelectElement;
   appendLine(line: string): void;
+  onEdit(listener: () => void): () => void;  // the text changed (typed, opened or appended)
   plot: LivePlot;
 }
 
@@ -36,6 +37,7 @@ export async function editorPage(main: HTMLElement, [id]: string[]): Promise<() 
   let savedText = routine ? routine.latest.text : NEW_TEXT;
   let version: number | null = routine ? routine.latest_version : null;
   let lastCheck: CheckResult | null = null;
+  const editListeners = new Set<() => void>();
 
   const name = h("input", { id: "routine-name", class: "routine-name", value: routine?.name ?? "", placeholder: t("routine_name"),
                             "aria-label": t("routine_name"), disabled: !canDrive() });
@@ -79,7 +81,12 @@ export async function editorPage(main: HTMLElement, [id]: string[]): Promise<() 
         keymap.of([indentWithTab, ...defaultKeymap, ...historyKeymap]),
         routineHighlighting,
         routineLinting(() => session.patient, (result) => { lastCheck = result; showStatus(); }),
-        EditorView.updateListener.of((u) => { if (u.docChanged) { status.textContent = t("checking"); showStatus(); } }),
+        EditorView.updateListener.of((u) => {
+          if (!u.docChanged) return;
+          status.textContent = t("checking");
+          showStatus();
+          editListeners.forEach((listener) => listener());
+        }),
         EditorState.readOnly.of(!canDrive()),
         EditorView.theme({ "&": { height: "100%" }, ".cm-scroller": { fontFamily: "ui-monospace, Menlo, Consolas, monospace" } }),
       ],
@@ -118,10 +125,11 @@ export async function editorPage(main: HTMLElement, [id]: string[]): Promise<() 
   const tabs = h("div", { class: "tabs", role: "tablist" });
   const panelBox = h("div", { class: "panel" });
   const aside = h("aside", { class: "side card" }, h("label", { class: "patient-pick" }, t("patient"), patientSelect), tabs, panelBox);
-  main.append(h("div", { class: "editor-grid" },
+  const grid = h("div", { class: "editor-grid" },
     h("section", { class: "editor-col" }, toolbar, editorBox, h("div", { class: "statusbar" }, status, duration)),
     aside,
-    h("div", { class: "card plot-card" }, h("h3", {}, t("live_plot")), plotBox)));
+    h("div", { class: "card plot-card" }, h("h3", {}, t("live_plot")), plotBox));
+  main.append(grid);
 
   const plot = new LivePlot(plotBox);
   const offLive = onLive((m) => { if (m.topic === "state") plot.push(m); });
@@ -133,6 +141,10 @@ export async function editorPage(main: HTMLElement, [id]: string[]): Promise<() 
       const prefix = doc.length && !doc.sliceString(doc.length - 1) .endsWith("\n") ? "\n" : "";
       view.dispatch({ changes: { from: doc.length, insert: `${prefix}${line}\n` }, scrollIntoView: true });
     },
+    onEdit(listener: () => void) {
+      editListeners.add(listener);
+      return () => { editListeners.delete(listener); };
+    },
   };
 
   let closePanel: (() => void) | void;
@@ -142,6 +154,7 @@ export async function editorPage(main: HTMLElement, [id]: string[]): Promise<() 
     if (typeof closePanel === "function") closePanel();
     clear(panelBox);
     for (const button of tabs.children) button.classList.toggle("active", (button as HTMLElement).dataset.tab === which);
+    grid.classList.toggle("teaching", which === "teach");  // the 3D view needs the room
     closePanel = panels.find(([k]) => k === which)![2](panelBox, context);
     sessionStorage.setItem("rehap_tab", which);
   };

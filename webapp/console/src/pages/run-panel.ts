@@ -1,7 +1,9 @@
 // Run (paper §4.1): start the saved routine on the selected device for the
 // chosen patient; progress bar and time left from /api/live's job records
 // (and a poll of /api/runs/{id} in case the socket misses one); hold, resume,
-// cancel; the patient's discomfort button.
+// cancel; the patient's discomfort button. A run is "starting" from the moment
+// the webapp records it until the gateway takes it (or, if the gateway never
+// answered, until the device is seen again): it can be cancelled, not held.
 import { get, post, ApiError } from "../api";
 import { h, option } from "../dom";
 import { t, fmtSeconds, stateName } from "../i18n";
@@ -25,6 +27,7 @@ export function runPanel(box: HTMLElement, context: EditorContext): () => void {
   const percent = h("span", { id: "run-percent", class: "percent" }, "0 %");
   const left = h("span", { id: "run-left" }, "");
   const state = h("p", { id: "run-state", class: "run-state" }, t("no_run"));
+  const note = h("p", { id: "run-note", class: "muted small" });
   const hold = h("button", { id: "run-hold", disabled: true }, t("hold"));
   const resume = h("button", { id: "run-resume", disabled: true }, t("resume"));
   const cancel = h("button", { id: "run-cancel", disabled: true }, t("cancel"));
@@ -34,7 +37,7 @@ export function runPanel(box: HTMLElement, context: EditorContext): () => void {
     h("div", { class: "form-grid narrow" },
       h("label", {}, t("controller"), controller),
       h("label", {}, t("resistance"), sensitivity)),
-    start, h("div", { class: "progress-row" }, progress, percent), h("div", { class: "muted" }, left), state,
+    start, h("div", { class: "progress-row" }, progress, percent), h("div", { class: "muted" }, left), state, note,
     h("div", { class: "button-row" }, hold, resume, cancel), discomfort);
 
   let run: any = null;
@@ -51,6 +54,7 @@ export function runPanel(box: HTMLElement, context: EditorContext): () => void {
     left.textContent = s.remaining_s != null && !FINAL.has(s.state) ? t("time_left", { t: fmtSeconds(s.remaining_s) }) : "";
     state.textContent = run ? t("run_state", { id: run.id, state: stateName(s.state) }) : t("no_run");
     state.dataset.state = s.state;
+    note.textContent = run && s.state === "starting" ? t("run_starting") : "";
     const active = !!run && !FINAL.has(s.state);
     hold.disabled = !active || s.state !== "running" || !canDrive();
     resume.disabled = !active || s.state !== "held" || !canDrive();
@@ -97,6 +101,8 @@ export function runPanel(box: HTMLElement, context: EditorContext): () => void {
     } catch (error) {
       start.disabled = false;
       toast(t("error", { error: (error as ApiError).message }), "error");
+      const runId = (error as ApiError).body?.run_id;  // no answer from the gateway: the run is on record
+      if (runId) get<any>(`/api/runs/${runId}`).then(attach).catch(() => {});
     }
   };
   const control = (verb: string) => async () => {
@@ -119,9 +125,9 @@ export function runPanel(box: HTMLElement, context: EditorContext): () => void {
     } catch (error) { toast(t("error", { error: (error as ApiError).message }), "error"); }
   };
 
-  if (device) {  // a run already going on this device (e.g. after a reload)
-    get<any>(`/api/devices/${encodeURIComponent(device)}`).then(async (d) => {
-      if (d.job?.run_id && !FINAL.has(d.job.state) && !run) attach(await get<any>(`/api/runs/${d.job.run_id}`));
+  if (device) {  // a run already going (or still starting) on this device, e.g. after a reload
+    get<any[]>(`/api/runs?device_id=${encodeURIComponent(device)}&limit=1`).then((runs) => {
+      if (runs.length && !FINAL.has(runs[0].state) && !run) attach(runs[0]);
     }).catch(() => {});
   }
   return () => { off(); window.clearInterval(poll); };

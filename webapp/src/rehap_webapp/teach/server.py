@@ -92,10 +92,11 @@ class TeachServer:
                     infra.unregister_handler(message)
                 infra.register_handler(message, self._refuse_share)
             server.request_share_url = self._refuse_share_url  # type: ignore[method-assign]
-            server.gui.configure_theme(show_share_button=False, show_logo=False, control_width="medium")
+            server.gui.configure_theme(show_share_button=False, show_logo=False, control_width="small")
             server.scene.set_up_direction("+z")
-            server.initial_camera.position = (0.45, -1.35, 0.45)
-            server.initial_camera.look_at = (0.4, 0.0, 0.15)
+            # the leg (x 0..0.9 m) in the left half of the view: viser's panel floats over the right half
+            server.initial_camera.position = (0.9, -1.9, 0.75)
+            server.initial_camera.look_at = (0.9, 0.0, 0.3)
             server.on_client_connect(self._client_connected)
             server.on_client_disconnect(self._client_disconnected)
             self._server = server
