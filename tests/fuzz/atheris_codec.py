@@ -19,7 +19,7 @@ import sys
 
 import atheris
 
-with atheris.instrument_imports():
+with atheris.instrument_imports(include=["rehap_gateway.protocol"]):
     from rehap_gateway.protocol import MAX_FRAME_BYTES, MAX_PAYLOAD_BYTES, SYNC, DecodeError, Frame, FrameDecoder, decode_payload, encode_frame
 
 

@@ -16,7 +16,7 @@ import sys
 
 import atheris
 
-with atheris.instrument_imports():
+with atheris.instrument_imports(include=["rehap_routines"]):
     from rehap_routines import RoutineError, check, compile_routine, decode, format_routine, parse
     from rehap_routines.parser import _LINE_BREAK
 

@@ -1,5 +1,7 @@
 """Fixtures for the bad-input and security tests (tests/security/conftest.py
-loads this file too):
+loads this file too). Test modules import its helpers as
+``fuzz_test_fixtures`` (never ``from conftest import``: with several test
+directories in one run, ``conftest`` is whichever pytest loaded last):
 
 - the webapp's own fixtures (tests/webapp/conftest.py, loaded once under
   another name, as tests/teach does): ``web`` is the app in-process;
@@ -36,6 +38,7 @@ def _load(name: str, path: str) -> Any:
     return sys.modules[name]
 
 
+sys.modules.setdefault("fuzz_test_fixtures", sys.modules[__name__])
 fixtures = _load("webapp_test_fixtures", "webapp/conftest.py")
 routes = _load("webapp_authorization_tests", "webapp/test_web_authorization.py")._routes  # (method, path, kind, Require)
 cheap_argon2 = fixtures.cheap_argon2  # autouse: argon2 at test costs

@@ -9,8 +9,8 @@ schemathesis' modes (valid and invalid requests) by a role its route allows
 operations, valid requests carry a Bearer token and invalid ones the
 browser's session cookie with its CSRF header, so every role and both ways
 of signing in are used. (Refusals before the handler — anonymous, wrong
-role, no CSRF — are the security tests'.) ``EXAMPLES`` bounds the run: about
-a minute here.
+role, no CSRF — are the security tests'.) ``EXAMPLES`` bounds the run: one to two
+minutes on a loaded 2-core machine.
 
 A 5xx fails the test, except the one the app documents for running without
 devices: 503 "the webapp is not connected to Zenoh" on device routes.
@@ -25,11 +25,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis.errors import Unsatisfiable
 from schemathesis import GenerationMode
 
-from conftest import PATIENT, routes
+from fuzz_test_fixtures import PATIENT, routes
 
 from rehap_webapp.db.models import ROLES
 
-EXAMPLES = 8
+EXAMPLES = 6
 NO_ZENOH = "the webapp is not connected to Zenoh"
 
 

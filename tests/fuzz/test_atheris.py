@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 HERE = Path(__file__).parent
-RUNS = 20_000
-SECONDS = 20
+RUNS = 50_000
+SECONDS = 15
 
 
 @pytest.mark.parametrize("harness", ["atheris_routines.py", "atheris_codec.py"])

@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from rehap_webapp.teach.proxy import MAX_CLIENT_FRAME
 
-from conftest import PATIENT, fixtures
+from fuzz_test_fixtures import PATIENT, fixtures
 
 _name = "teach_test_fixtures"
 if _name not in sys.modules:

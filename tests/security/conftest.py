@@ -1,5 +1,6 @@
 """The security tests share the bad-input tests' fixtures (tests/fuzz/conftest.py:
-the webapp's ``web`` and the real ``served`` uvicorn app), loaded under another name."""
+the webapp's ``web`` and the real ``served`` uvicorn app), loaded as
+``fuzz_test_fixtures``, which the test modules import their helpers from."""
 
 from __future__ import annotations
 
@@ -16,9 +17,5 @@ _shared = sys.modules[_name]
 
 cheap_argon2 = _shared.cheap_argon2
 cheap_dummy_hash = _shared.cheap_dummy_hash
-routes = _shared.routes
-PASSWORDS = _shared.PASSWORDS
-PATIENT = _shared.PATIENT
-Served = _shared.Served
 web = _shared.web
 served = _shared.served

@@ -18,7 +18,7 @@ import json
 
 import pytest
 
-from conftest import PATIENT
+from fuzz_test_fixtures import PATIENT
 
 EVIL = "https://evil.example"
 

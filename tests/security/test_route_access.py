@@ -22,7 +22,7 @@ from websockets.sync.client import connect
 
 from rehap_webapp.db.models import ApiToken, User
 
-from conftest import PATIENT, routes
+from fuzz_test_fixtures import PATIENT, routes
 
 UNSAFE = {"POST", "PUT", "PATCH", "DELETE"}
 

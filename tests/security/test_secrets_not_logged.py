@@ -22,7 +22,7 @@ from sqlalchemy import select
 
 from rehap_webapp.db.models import ApiToken, User, WebSession
 
-from conftest import PASSWORDS, Served
+from fuzz_test_fixtures import PASSWORDS, Served
 
 NEW_PASSWORD = "new-user-secret-pass-42"
 WRONG_PASSWORD = "wrong-password-guess-77"

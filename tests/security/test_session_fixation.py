@@ -5,7 +5,7 @@ another login), opens nothing. Over the real server (uvicorn on 127.0.0.1)."""
 
 from __future__ import annotations
 
-from conftest import PASSWORDS
+from fuzz_test_fixtures import PASSWORDS
 
 COOKIE = "rehap_session"
 
