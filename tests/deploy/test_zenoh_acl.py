@@ -31,6 +31,7 @@ import zenoh
 from rehap_gateway.api.client import GatewayClient, list_devices
 from rehap_gateway.api.models import Cancel, Estop, Hold, Jog, Resume
 from rehap_gateway.api.zenoh_config import PASSWORD_ENV, ZenohSettings, load_config_file
+from support.processes import stop_processes
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 ROUTER_CONFIG = REPO / "deploy/zenoh/router.json5"
@@ -124,18 +125,7 @@ class Stack:
     def stop(self) -> None:
         for session in reversed(self.sessions):
             session.close()
-        for proc in reversed(self.procs):
-            if proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(5)
-            if proc.stdout:
-                proc.stdout.close()
-            if proc.stdin:
-                proc.stdin.close()
+        stop_processes(reversed(self.procs))
 
 
 def wait_for(condition, timeout_s: float) -> bool:

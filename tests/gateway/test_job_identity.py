@@ -28,16 +28,6 @@ def _start_gateway(sim_url: str, port: int, db: str) -> subprocess.Popen:
          "--listen", endpoint(port), "--db", db], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-
-
 def _ready(client: GatewayClient) -> bool:
     """Waits for the device to be startable; a fault latched while no gateway
     spoke to it (the host watchdog of an unlocked device) is cleared."""
@@ -70,7 +60,7 @@ def gateway_process(tmp_path, make_sim):
     client = GatewayClient.open("sim-ids", ZenohSettings.for_client([endpoint(port)]), connect_timeout_s=15)
 
     def restart() -> None:
-        _stop(procs[-1])
+        stop_process(procs[-1])
         procs.append(_start_gateway(sim.url, port, str(tmp_path / "gw.db")))
         assert wait_for(lambda: client.present(timeout_s=0.5), timeout_s=20)
         assert _ready(client)
@@ -81,7 +71,7 @@ def gateway_process(tmp_path, make_sim):
     finally:
         client.close()
         for proc in procs:
-            _stop(proc)
+            stop_process(proc)
 
 
 def test_job_ids_never_repeat_across_a_gateway_restart_and_a_callers_id_is_used(gateway_process) -> None:

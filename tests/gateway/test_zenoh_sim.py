@@ -18,6 +18,7 @@ from rehap_gateway.api.models import Resume, StartJob
 from rehap_gateway.api.zenoh_config import ZenohSettings
 from rehap_routines.limits import DEFAULT_LIMITS
 
+from support.processes import stop_process
 from test_zenoh_helpers import endpoint, free_port, wait_for
 
 
@@ -45,13 +46,7 @@ def stack(tmp_path, make_sim):
         if client is not None:
             client.close()
         for proc in reversed(procs):
-            if proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(5)
+            stop_process(proc)
 
 
 def test_state_flows_at_the_report_rate_and_commands_get_typed_replies(stack) -> None:

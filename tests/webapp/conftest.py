@@ -33,6 +33,7 @@ from rehap_gateway.api.zenoh_config import ZenohSettings
 from rehap_webapp.app import create_app
 from rehap_webapp.auth import create_user
 from rehap_webapp.settings import WebSettings
+from support.processes import stop_process
 
 ROOT = Path(__file__).resolve().parents[2]
 PASSWORDS = {"admin": "admin-password-1", "therapist": "therapist-password-1", "observer": "observer-password-1"}
@@ -171,13 +172,7 @@ class Stack:
 
     def stop(self) -> None:
         for proc in reversed(self.procs):
-            if proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(5)
+            stop_process(proc)
 
 
 @pytest.fixture(scope="module")
