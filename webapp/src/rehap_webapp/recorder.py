@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import func, insert, select, update
+from sqlalchemy import func, insert, or_, select, update
 
 from rehap_gateway.api.client import GatewayClient
 from rehap_gateway.api.models import TERMINAL_JOB_STATES, HistoryQuery, JobProgress, JobTransitionEvent, State
@@ -208,14 +208,17 @@ class RunRecorder:
     def reconcile(self, client: GatewayClient, *, min_age_s: float | None = None) -> list[int]:
         """The device is (again) present: its runs not finished whose job its gateway no longer
         runs, and whose end its recording does not have, are marked ``interrupted`` (nothing is
-        ever restarted). Runs younger than ``min_age_s`` are left to their start. The ids marked."""
+        ever restarted). Runs still ``starting`` and younger than ``min_age_s`` are left to their
+        start command; a run past ``starting`` had its answer, so it is judged at once (a gateway
+        back within ``min_age_s`` of a start must not leave its run "running" for good). The ids marked."""
         device_id = client.device_id
         min_age_s = self.reconcile_min_age_s if min_age_s is None else min_age_s
         with self.db.sessions() as session:
             runs = session.execute(select(Run.id, Run.job_id, func.max(RunRecord.seq))
                                    .outerjoin(RunRecord, RunRecord.run_id == Run.id)
                                    .where(Run.device_id == device_id, Run.state.not_in(TERMINAL_JOB_STATES),
-                                          Run.created_s < time.time() - min_age_s).group_by(Run.id)).all()
+                                          or_(Run.state != "starting", Run.created_s < time.time() - min_age_s))
+                                   .group_by(Run.id)).all()
         if not runs:
             return []
         status = client.job_status(timeout_s=5.0)
