@@ -76,5 +76,16 @@ def install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(OperationalError)
     async def _database_busy(_request: Request, error: OperationalError) -> JSONResponse:
+        if _cannot_write(error):  # a full (or failing) disk is not "try again in a moment": say so
+            return JSONResponse({"detail": f"the database cannot write: its disk is full or failing ({error.orig}); "
+                                           "nothing was changed"}, status_code=507)
         return JSONResponse({"detail": f"the database could not do this now ({error.orig}); nothing was changed"},
                             status_code=503)
+
+
+_SQLITE_IOERR, _SQLITE_FULL = 10, 13  # primary result codes (extended codes keep them in the low byte)
+
+
+def _cannot_write(error: OperationalError) -> bool:
+    code = getattr(error.orig, "sqlite_errorcode", None)
+    return code is not None and code & 0xFF in (_SQLITE_IOERR, _SQLITE_FULL)
