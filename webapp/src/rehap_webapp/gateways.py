@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from rehap_gateway.api.client import GatewayClient, Subscription, open_session, watch_presence
-from rehap_gateway.api.models import Command, CommandReply, JobProgress, State
+from rehap_gateway.api.models import TERMINAL_JOB_STATES, Command, CommandReply, JobProgress, State
 from rehap_gateway.api.zenoh_config import ZenohSettings
 
 __all__ = ["DeviceHub", "DeviceView"]
@@ -129,6 +129,10 @@ class DeviceHub:
             view = self._views.setdefault(device_id, DeviceView(device_id))
             appeared = alive and not view.present
             view.present = alive
+            if appeared and view.job is not None and view.job.state not in TERMINAL_JOB_STATES:
+                # a gateway back from a restart runs no job; one back from a router restart still
+                # runs it and says so within 100 ms: never show a job "running" that nothing runs
+                view.job = None
             new = alive and device_id not in self._clients
             if new:
                 client = GatewayClient(self.session, device_id)
