@@ -372,8 +372,8 @@ class DeviceLink:
         self.lock = threading.RLock()  # the sender, the writes and the poll loop's bookkeeping
         self.counters = DeviceLinkCounters()
         self.transport: SerialTransport | None = None
-        self._timer: asyncio.Task | None = None
-        self._wake = asyncio.Event()
+        self._timer: asyncio.TimerHandle | None = None  # the poll step's next run (a plain loop timer)
+        self._wake_pending = False  # a poll step is already queued with call_soon
         self._loop: asyncio.AbstractEventLoop | None = None
         self._loop_thread: int | None = None
         self.last_rx_ms: int | None = None  # last good device frame
@@ -395,7 +395,7 @@ class DeviceLink:
         self.transport = await SerialTransport.open(url, self._on_data, self._transport_closed, baudrate=baudrate,
                                                     threaded=True)
         self.opened_ms = self._clock()
-        self._timer = asyncio.get_running_loop().create_task(self._poll_loop(), name=f"rehap-link-timer {url}")
+        self._arm()
 
     def _bind_loop(self) -> None:
         self._loop = asyncio.get_running_loop()
@@ -463,12 +463,22 @@ class DeviceLink:
 
     def _wake_loop(self) -> None:
         if self._on_loop_thread():
-            self._wake.set()
+            self._poll_soon()
         elif self._loop is not None:
             try:
-                self._loop.call_soon_threadsafe(self._wake.set)
+                self._loop.call_soon_threadsafe(self._poll_soon)
             except RuntimeError:  # the loop is closed
                 pass
+
+    def _poll_soon(self) -> None:
+        """On the loop: run the poll step at the loop's next turn instead of at its timer."""
+        if self._wake_pending or self._closed or self._loop is None:
+            return
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        self._wake_pending = True
+        self._loop.call_soon(self._poll_step)
 
     def _on_loop_thread(self) -> bool:
         return self._loop_thread is None or threading.get_ident() == self._loop_thread
@@ -548,31 +558,42 @@ class DeviceLink:
             self._timer.cancel()
         self._on_closed(reason)
 
-    async def _poll_loop(self) -> None:
-        while not self._closed:
-            with self.lock:
-                sender = self.sender
-                deadline = sender.next_deadline_ms()
-                now = self._clock()
-                if deadline is not None and sender.is_open and (sender.pending or sender.window_full):
-                    # The sender cannot heartbeat now (see _keep_alive): wake for
-                    # the keep-alive. Otherwise its own heartbeat deadline comes
-                    # first and a keep-alive before it would only double the writes.
-                    deadline = min(deadline, self._last_tx_ms + KEEPALIVE_MS)
-                tick_at = self._tick_at_ms
-                if tick_at is not None:
-                    deadline = tick_at if deadline is None else min(deadline, tick_at)
-                delay_s = _IDLE_POLL_S if deadline is None else max(0.0, min(_MAX_POLL_S, (deadline - now) / 1000))
-                self._wake.clear()
-                self._poll_at_ms = now + int(delay_s * 1000)
-            try:
-                async with asyncio.timeout(delay_s):
-                    await self._wake.wait()
-            except TimeoutError:
-                pass
-            self._poll_at_ms = None
-            if self._closed:
-                return
+    def _arm(self) -> None:
+        """On the loop: sleep until the sender's next deadline (or the
+        keep-alive's, or the supervisor's), at most :data:`_MAX_POLL_S`.
+        A plain loop timer, not a task waiting with a timeout: about half
+        the CPU per wake-up, and this wakes 10-20 times a second."""
+        if self._closed or self._loop is None:
+            return
+        with self.lock:
+            sender = self.sender
+            deadline = sender.next_deadline_ms()
+            now = self._clock()
+            if deadline is not None and sender.is_open and (sender.pending or sender.window_full):
+                # The sender cannot heartbeat now (see _keep_alive): wake for
+                # the keep-alive. Otherwise its own heartbeat deadline comes
+                # first and a keep-alive before it would only double the writes.
+                deadline = min(deadline, self._last_tx_ms + KEEPALIVE_MS)
+            tick_at = self._tick_at_ms
+            if tick_at is not None:
+                deadline = tick_at if deadline is None else min(deadline, tick_at)
+            delay_s = _IDLE_POLL_S if deadline is None else max(0.0, min(_MAX_POLL_S, (deadline - now) / 1000))
+            self._poll_at_ms = now + int(delay_s * 1000)
+        if self._timer is not None:
+            self._timer.cancel()
+        self._timer = self._loop.call_later(delay_s, self._poll_step)
+
+    def _poll_step(self) -> None:
+        """At a deadline or a wake-up: the supervisor's tick, the sender's
+        timers (:meth:`_poll_once`), and the next deadline armed."""
+        self._timer = None
+        self._poll_at_ms = None
+        if self._closed:
+            return
+        # Wake-ups asked for during the step (its own writes) need no step of
+        # their own: the _arm at its end sees their deadlines.
+        self._wake_pending = True
+        try:
             now = self._clock()
             tick = self._tick
             if tick is not None:
@@ -580,9 +601,11 @@ class DeviceLink:
                     self._tick_at_ms = tick(now)
                 except Exception:  # noqa: BLE001 - the sender's timers must go on
                     log.exception("link supervisor failed")
-                if self._closed:
-                    return
-            self._poll_once(now)
+            if not self._closed:
+                self._poll_once(now)
+        finally:
+            self._wake_pending = False
+            self._arm()
 
     def _poll_once(self, now: int) -> None:
         """The poll loop's work at a wake-up: retransmissions, the sender's
@@ -593,7 +616,6 @@ class DeviceLink:
             # keep-alive looks at the silence: never both at once.
             self._flush(wake=False)
             self._keep_alive(now)
-            self._wake.clear()
 
     def _keep_alive(self, now: int) -> None:
         """The device holds after 300 ms without a good host frame. The
