@@ -9,6 +9,11 @@ threads, from schedstat) and, per thread, CPU and voluntary wake-ups per
 message. Loopback only, scouting off.
 
     .venv/bin/python bench/gateway/wakeup_cost.py {asyncio,thread} [--zenoh] [--seconds 10]
+
+``timers`` compares the two ways an asyncio loop can sleep until a
+deadline, at 100 wake-ups a second: a task waiting on an ``asyncio.Event``
+under ``asyncio.timeout`` (the link's poll loop before fc42153) and a plain
+``loop.call_later`` callback (after); CPU per wake-up.
 """
 
 from __future__ import annotations
@@ -57,15 +62,52 @@ def peer(port: int) -> None:
             return
 
 
+def timers(seconds: float) -> None:
+    wakes = max(10, int(seconds * 100))
+
+    async def task_with_timeout() -> None:
+        event = asyncio.Event()
+        for _ in range(wakes):
+            event.clear()
+            try:
+                async with asyncio.timeout(0.01):
+                    await event.wait()
+            except TimeoutError:
+                pass
+
+    async def call_later() -> None:
+        loop = asyncio.get_running_loop()
+        done, count = loop.create_future(), [0]
+
+        def step() -> None:
+            count[0] += 1
+            if count[0] >= wakes:
+                done.set_result(None)
+            else:
+                loop.call_later(0.01, step)
+
+        loop.call_later(0.01, step)
+        await done
+
+    for name, run in (("task + Event + asyncio.timeout", task_with_timeout), ("loop.call_later callback", call_later)) * 2:
+        cpu0 = time.process_time()
+        asyncio.run(run())
+        print(f"{name:32s} {(time.process_time() - cpu0) / wakes * 1e6:6.1f} us CPU per wake-up "
+              f"({wakes} wake-ups), load {os.getloadavg()[0]:.2f}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("mode", choices=("asyncio", "thread", "peer"))
+    parser.add_argument("mode", choices=("asyncio", "thread", "timers", "peer"))
     parser.add_argument("--zenoh", action="store_true")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--port", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.mode == "peer":
         peer(args.port)
+        return 0
+    if args.mode == "timers":
+        timers(args.seconds)
         return 0
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
