@@ -47,6 +47,9 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests"))
+from support.processes import stop_processes  # noqa: E402  (shared with the tests; the other benches import it from here)
+
 DEVICE = "bench"
 
 
@@ -308,18 +311,6 @@ def _cpu_s(pid: int) -> float:
 def _spawn(args: list[str]) -> subprocess.Popen:
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
     return proc
-
-
-def stop_processes(procs) -> None:
-    """SIGTERM each process still running, SIGKILL after 5 s."""
-    for proc in procs:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
 
 
 def _wait_ready(proc: subprocess.Popen, what: str) -> None:
