@@ -21,7 +21,7 @@ from console_harness import ROOT, SCREENSHOTS, SIZES, new_page, screenshot, sign
 SHORT = "; small slow moves the simulated plant follows\nt1a1b1\nd1\nt1a0.5b0.5\nd0.5\n"
 LONG = "t1a1b1\nd3\nt1a0.5b0.5\nd6\n"
 PERF_FILE = ROOT / "var" / "console-perf.json"
-TEACH_PANEL_TIMEOUT_MS = 120_000  # viser's page is 800 kB of script on a software-rendered canvas: slow on a loaded 2-core VM
+TEACH_PANEL_TIMEOUT_MS = 240_000  # viser's page is 800 kB of script on a software-rendered canvas: slow on a loaded 2-core VM
 
 
 def set_routine(page, text: str) -> None:

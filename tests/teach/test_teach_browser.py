@@ -20,7 +20,7 @@ from teach_harness import PASSWORDS, PATIENT, free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 SCREENSHOTS = ROOT / "var" / "screenshots"
-PANEL_TIMEOUT_MS = 120_000  # viser's page is 800 kB of script on a software-rendered canvas: slow on a loaded 2-core VM
+PANEL_TIMEOUT_MS = 240_000  # viser's page is 800 kB of script on a software-rendered canvas: slow on a loaded 2-core VM
 
 
 def _chromium() -> str | None:
@@ -69,6 +69,7 @@ def _launch(sync_api, playwright):
 
 def _signed_in_page(browser, url: str, size=(1280, 800)):
     context = browser.new_context(viewport={"width": size[0], "height": size[1]})
+    context.set_default_timeout(60_000)  # viser's page keeps a loaded 2-core VM busy
     login = context.request.post(f"{url}/api/auth/login",
                                  data={"username": "therapist", "password": PASSWORDS["therapist"]})
     assert login.ok, login.text()

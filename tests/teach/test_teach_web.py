@@ -107,11 +107,15 @@ def _scene(teach, state: dict, timeout_s: float = 10):
     return teach.scenes(state["view"])[0]
 
 
-def _until(ws, kinds_wanted: set[str], timeout_s: float = 10) -> list[dict]:
-    """The server's messages until each of ``kinds_wanted`` came."""
+def _until(ws, kinds_wanted: set[str], timeout_s: float = 10, text: str | None = None) -> list[dict]:
+    """The server's messages until each of ``kinds_wanted`` came (and one with ``text`` in it)."""
     seen: list[dict] = []
     deadline = time.monotonic() + timeout_s
-    while not kinds_wanted <= {m["type"] for m in seen}:
+
+    def done() -> bool:
+        return kinds_wanted <= {m["type"] for m in seen} and (text is None or any(text in repr(m) for m in seen))
+
+    while not done():
         assert time.monotonic() < deadline, {m["type"] for m in seen}
         seen += server_messages(ws.receive_bytes())
     return seen
@@ -152,8 +156,8 @@ def test_each_client_has_its_own_scene_with_its_patients_leg(web, therapist, pat
     with proxied(therapist, url=_view_url(first)) as one, proxied(therapist, url=_view_url(second)) as two:
         one.send_bytes(camera_message())
         two.send_bytes(camera_message())
-        got_one = _until(one, {"GuiButtonMessage", "TransformControlsMessage"})
-        got_two = _until(two, {"GuiButtonMessage", "TransformControlsMessage"})
+        got_one = _until(one, {"GuiButtonMessage", "TransformControlsMessage"}, text="Ana Example")
+        got_two = _until(two, {"GuiButtonMessage", "TransformControlsMessage"}, text="Bo Tall")
 
         def thigh(messages: list[dict]) -> dict:
             return next(m for m in messages if m["type"] == "BoxMessage" and m["name"] == "/leg/femur/thigh")
@@ -161,8 +165,7 @@ def test_each_client_has_its_own_scene_with_its_patients_leg(web, therapist, pat
         # per-client nodes (not viser's broadcast scene), each with its own patient's thigh length
         assert thigh(got_one)["props"]["dimensions"][0] == pytest.approx(0.245 * 1.70)
         assert thigh(got_two)["props"]["dimensions"][0] == pytest.approx(0.245 * 1.95)
-        panel = [repr(m) for m in got_two if m["type"] == "GuiMarkdownMessage"]
-        assert any("Bo Tall" in text for text in panel) and not any("Ana Example" in text for text in panel), panel
+        assert not any("Ana Example" in repr(m) for m in got_two) and not any("Bo Tall" in repr(m) for m in got_one)
         scene_one, scene_two = _scene(teach, first), _scene(teach, second)
         assert scene_one.client.client_id != scene_two.client.client_id
         assert scene_two.h["femur_slider"].max == 40 and scene_one.h["femur_slider"].max == 60
@@ -202,10 +205,8 @@ def test_a_client_without_a_view_sees_no_leg_to_teach(web, therapist, patient_id
     _session(therapist, patient_id)
     with proxied(therapist) as ws:
         ws.send_bytes(camera_message())
-        got = _until(ws, {"GuiMarkdownMessage"})
-        texts = [repr(m) for m in got if m["type"] == "GuiMarkdownMessage"]
-        assert any("open teach mode from the console" in t for t in texts), texts
-        assert "GuiButtonMessage" not in {m["type"] for m in got}
+        got = _until(ws, {"GuiMarkdownMessage"}, text="open teach mode from the console")
+        assert "GuiButtonMessage" not in {m["type"] for m in got} and not any("Ana Example" in repr(m) for m in got)
 
 
 def test_dragging_a_ring_past_a_limit_stops_the_leg_at_the_limit(web, therapist, patient_id) -> None:
