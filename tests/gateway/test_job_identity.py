@@ -19,6 +19,7 @@ from rehap_gateway.api.models import Cancel, ClearFault, Hold, Resume, StartJob
 from rehap_gateway.api.zenoh_config import ZenohSettings
 
 from conftest import LIMITS, LONG_ROUTINE, ROUTINE
+from support.processes import stop_process
 from test_zenoh_helpers import DEVICE, Rig, endpoint, free_port, make_state, rig, wait_for, wait_subscribed  # noqa: F401
 
 
