@@ -18,6 +18,7 @@ devices: 503 "the webapp is not connected to Zenoh" on device routes.
 
 from __future__ import annotations
 
+import os
 from collections import Counter
 
 import schemathesis
@@ -29,7 +30,9 @@ from fuzz_test_fixtures import PATIENT, routes
 
 from rehap_webapp.db.models import ROLES
 
-EXAMPLES = 6
+# the suite's run is the same every time; REHAP_FUZZ_EXAMPLES=N makes a longer, random one (docs/SECURITY.md)
+SEARCH = "REHAP_FUZZ_EXAMPLES" in os.environ
+EXAMPLES = int(os.environ.get("REHAP_FUZZ_EXAMPLES", "6"))
 NO_ZENOH = "the webapp is not connected to Zenoh"
 
 
@@ -75,7 +78,7 @@ def test_no_generated_request_gets_a_server_error(served) -> None:
             if mode is GenerationMode.POSITIVE:
                 fixed = {p.name: known_ids[p.name] for p in operation.path_parameters if p.name in known_ids} or None
 
-            @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=True,
+            @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=not SEARCH,
                       suppress_health_check=list(HealthCheck))
             @given(operation.as_strategy(generation_mode=mode, path_parameters=fixed))
             def run(case) -> None:

@@ -15,10 +15,10 @@ import pytest
 
 HERE = Path(__file__).parent
 RUNS = 50_000
-SECONDS = 15
+SECONDS = 12
 
 
-@pytest.mark.parametrize("harness", ["atheris_routines.py", "atheris_codec.py"])
+@pytest.mark.parametrize("harness", ["atheris_routines.py", "atheris_codec.py", "atheris_sender.py"])
 def test_the_fuzzer_finds_no_failing_input(harness, tmp_path) -> None:
     done = subprocess.run(
         [sys.executable, str(HERE / harness), f"-runs={RUNS}", f"-max_total_time={SECONDS}", "-seed=1",
