@@ -313,7 +313,7 @@ class ConnectionManager:
 
     def _tick(self, link: DeviceLink, now: int) -> int | None:
         """One supervision step; returns when the device would have been
-        silent too long (the poll loop also wakes at least every 100 ms,
+        silent too long (the link's poll step also runs at least every 100 ms,
         for the heartbeats and so for the stall check). Reports come every
         10 ms and keep pushing that back, so in a healthy session this adds
         no wake-up."""

@@ -19,7 +19,7 @@ bytes read → :class:`FrameDecoder` → every good frame to
 message either to ``off_loop`` on the reader thread (plain state reports
 and heartbeats: recorded and published there) or to the listener on the
 loop (everything else, in order); commands go through
-:meth:`DeviceLink.submit` into the sender's window; a timer task calls
+:meth:`DeviceLink.submit` into the sender's window; a loop timer calls
 :meth:`HostSender.poll` at its next deadline (retransmission, host
 heartbeat) and, at the same wake-ups, the session's supervisor
 (:meth:`DeviceLink.supervise`). Time is the loop's
@@ -65,7 +65,7 @@ FORBIDDEN_BAUDRATE = 1200
 _READ_CHUNK = 4096
 _READ_TIMEOUT_S = 0.02  # the reader thread's poll period (ports without a file descriptor only)
 _WRITE_TIMEOUT_S = 0.25
-_IDLE_POLL_S = 0.025  # the poll loop's period while the sender has no session
+_IDLE_POLL_S = 0.025  # the poll step's period while the sender has no session
 _MAX_POLL_S = 0.1  # and its longest sleep otherwise (it wakes at the sender's deadlines and for keep-alives)
 NOISY_HOLD_MS = 3000  # a line that corrupted a frame counts as noisy this long
 KEEPALIVE_MS = 80  # nothing written this long: a duplicate heartbeat (see DeviceLink._keep_alive)
@@ -369,7 +369,7 @@ class DeviceLink:
         self._clock = clock
         self.decoder = FrameDecoder()
         self.sender = HostSender()
-        self.lock = threading.RLock()  # the sender, the writes and the poll loop's bookkeeping
+        self.lock = threading.RLock()  # the sender, the writes and the poll step's bookkeeping
         self.counters = DeviceLinkCounters()
         self.transport: SerialTransport | None = None
         self._timer: asyncio.TimerHandle | None = None  # the poll step's next run (a plain loop timer)
@@ -383,7 +383,7 @@ class DeviceLink:
         self._device_bad_frames: int | None = None
         self._host_errors = 0
         self._closed = False
-        self._poll_at_ms: int | None = None  # when the poll loop wakes next by itself (None: it is not asleep)
+        self._poll_at_ms: int | None = None  # when the poll step runs next by its timer (None: not armed)
         self._tick: Callable[[int], int | None] | None = None  # the session's supervisor (see supervise)
         self._tick_at_ms: int | None = None
         self._posted = 0  # messages handed to the loop (written by the reader thread only)
@@ -424,9 +424,8 @@ class DeviceLink:
         return ticket
 
     def supervise(self, tick: Callable[[int], int | None]) -> None:
-        """Runs ``tick(now_ms)`` on the loop at every wake-up of the poll
-        loop, before its own work; the loop also wakes by the time ``tick``
-        returns (ms; None: no sooner than it would anyway, at most
+        """Runs ``tick(now_ms)`` on the loop at every poll step, before
+        its own work; the step also runs by the time ``tick`` returns (ms; None: no sooner than it would anyway, at most
         :data:`_MAX_POLL_S`). One timer for both: the connection's
         supervision rides on the wake-ups the sender needs (heartbeats)."""
         self._tick = tick
@@ -445,9 +444,9 @@ class DeviceLink:
     # ------------------------------------------------------------ inside
 
     def _flush(self, *, wake: bool = True) -> None:
-        """Writes what the sender has (under :attr:`lock`); wakes the poll
-        loop (``wake``), or, for a received frame, only if the sender's next
-        deadline is now earlier than the loop's own wake-up: acknowledgements
+        """Writes what the sender has (under :attr:`lock`); runs the poll
+        step soon (``wake``), or, for a received frame, only if the sender's
+        next deadline is now earlier than the step's timer: acknowledgements
         only ever postpone work, and a wake-up per report costs a loop turn
         each."""
         data = self.sender.data_to_send()
@@ -608,7 +607,7 @@ class DeviceLink:
             self._arm()
 
     def _poll_once(self, now: int) -> None:
-        """The poll loop's work at a wake-up: retransmissions, the sender's
+        """The poll step's work: retransmissions, the sender's
         heartbeat, and the keep-alive only if neither was written."""
         with self.lock:
             self.sender.poll(now)
