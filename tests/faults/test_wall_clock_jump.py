@@ -71,7 +71,8 @@ def test_a_clock_step_changes_stamps_but_no_duration_and_no_state(rig: Rig, cloc
             stop = next(i for i, r in enumerate(records) if i > moving and (
                 r["topic"] == "state" and r["state"] != "running" or r["topic"] == "job" and r["state"] in FINAL))
             assert not [r for r in records[stop:] if r["topic"] == "state" and r["state"] == "running"]
-            assert rig.run(run["id"])["state"] in ("held", "interrupted")
+            after = rig.run(run["id"])  # held; or the link went (interrupted); or a pause over 1 s (host_silence)
+            assert after["state"] in ("held", "interrupted") or "host_silence" in (after["reason"] or ""), after
             return
         assert done["state"] == "completed", done["reason"]
         report = assert_webapp_has_the_gateways_records(rig, run)
