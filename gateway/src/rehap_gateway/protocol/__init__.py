@@ -13,6 +13,7 @@ acknowledges) and to :func:`decode_frame` for its message, calls
 ``layout``          how a dataclass becomes a wire layout and a codec
 ``messages``        one frozen dataclass per message, fields in wire order
 ``codec``           payload encode/decode by type byte; configure's CRC
+``report_fast``     the 100 Hz state report's fast decode (same result)
 ``identity``        the canonical description and the protocol hash
 ``sender``          the host's reliable sender: window, RTO, go-back-N
 ``faults``          fault codes (generated from device/core/safety/faults.json)

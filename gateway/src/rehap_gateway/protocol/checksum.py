@@ -29,7 +29,9 @@ _REFLECT_BYTE = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 
 def crc16(data: bytes | bytearray | memoryview) -> int:
     """CRC-16/MCRF4XX of ``data``, as the frame's CRC field holds it."""
-    crc = binascii.crc_hqx(bytes(data).translate(_REFLECT_BYTE), 0xFFFF)
+    if isinstance(data, memoryview):  # the one of the three without translate()
+        data = data.tobytes()
+    crc = binascii.crc_hqx(data.translate(_REFLECT_BYTE), 0xFFFF)
     return (_REFLECT_BYTE[crc & 0xFF] << 8) | _REFLECT_BYTE[crc >> 8]
 
 

@@ -21,6 +21,7 @@ from .errors import DecodeError
 from .frame import Frame, encode_frame
 from .layout import Message, message_classes
 from .messages import Configure
+from .report_fast import STATE_REPORT_PAYLOAD_BYTES, STATE_REPORT_TYPE, decode_state_report
 
 __all__ = [
     "MESSAGE_CLASSES",
@@ -61,8 +62,12 @@ def decode_payload(payload: bytes | bytearray | memoryview) -> Message:
 
 
 def decode_frame(frame: Frame) -> Message:
-    """The message a good frame carries."""
-    return decode_payload(frame.payload)
+    """The message a good frame carries; a state report (100 a second)
+    takes the fast path of ``report_fast.py``, which decodes it alike."""
+    payload = frame.payload
+    if len(payload) == STATE_REPORT_PAYLOAD_BYTES and payload[0] == STATE_REPORT_TYPE:
+        return decode_state_report(payload)
+    return decode_payload(payload)
 
 
 def configure_content_crc(configure: Configure) -> int:

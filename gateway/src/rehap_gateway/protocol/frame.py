@@ -132,9 +132,17 @@ class FrameDecoder:
         """Every good frame and every rejected candidate completed by
         ``data``, in the order the rules of §2.3 meet them."""
         buf = self._buffer
+        counters = self.counters
+        if not buf and not self._hunting:
+            # The usual read: exactly one whole good frame (a report). The
+            # loop below would find the same; this skips its buffer copies.
+            size = len(data)
+            if MIN_FRAME_BYTES <= size <= MAX_FRAME_BYTES and data[0] == size and data[-1] == SYNC \
+                    and crc16(data[:-3]) == data[-3] | (data[-2] << 8):
+                counters.frames += 1
+                return [Frame(data[1], bytes(data[2:-3]))]
         buf += data
         out: list[Frame | FrameError] = []
-        counters = self.counters
         end = len(buf)
         pos = 0  # consumed up to here; dropped from the buffer once, at the end
         while True:

@@ -55,6 +55,7 @@ class Message:
     NAME: ClassVar[str]
     FIELDS: ClassVar[tuple[WireField, ...]]
     PAYLOAD_BYTES: ClassVar[int]  # type byte included
+    BODY: ClassVar[struct.Struct]  # the fields after the type byte, from FIELDS
     HOST_TO_DEVICE: ClassVar[bool]
     REALTIME: ClassVar[bool]  # acted on at once, not put in the motion queue
     STOP: ClassVar[bool]  # never starts motion (discomfort backs off); may overtake at the device (§5.4)
@@ -92,6 +93,7 @@ def message(type_id: int, name: str) -> Callable[[type], type]:
         cls.STOP = type_id in _STOP_TYPES
         body = struct.Struct("<" + "".join(_struct_code(f.code) for f in layout))
         cls.PAYLOAD_BYTES = 1 + body.size
+        cls.BODY = body
         cls._encode = staticmethod(_compile_encoder(cls, layout, body))
         cls._decode = staticmethod(_compile_decoder(cls, layout, body))
         _REGISTRY[type_id] = cls
