@@ -15,13 +15,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests/console"))
+sys.path[:0] = [str(ROOT / "tests/console"), str(ROOT / "tests")]  # the harness, and the shared tests/support
 
 import console_harness as harness  # noqa: E402  (the browser tests' stack and helpers)
 
@@ -69,7 +70,10 @@ def main() -> int:
     figures = {"run_s": round(elapsed, 1), "live_states": perf["liveStates"],
                "states_per_s": round(perf["liveStates"] / elapsed, 1), "plot_draws": perf["plotDraws"],
                "long_tasks": len(tasks), "longest_task_ms": round(max(tasks, default=0.0), 1),
-               "max_frame_gap_ms": round(perf["maxFrameGapMs"], 1), "goal_ms": 50}
+               "max_frame_gap_ms": round(perf["maxFrameGapMs"], 1), "goal_ms": 50,
+               "plot_draw_ms_max": round(perf["plotDrawMsMax"], 1),
+               "plot_draw_ms_mean": round(perf["plotDrawMsTotal"] / max(1, perf["plotDraws"]), 2),
+               "load_average_1min": round(os.getloadavg()[0], 1)}
     if args.json:
         print(json.dumps(figures))
     else:
@@ -77,6 +81,9 @@ def main() -> int:
               f"{figures['plot_draws']} redraws")
         print(f"  long tasks (> 50 ms): {figures['long_tasks']}; longest {figures['longest_task_ms']} ms; "
               f"largest gap between frames {figures['max_frame_gap_ms']} ms (goal: no task > 50 ms)")
+        print(f"  the plot's own redraws: longest {figures['plot_draw_ms_max']} ms, mean {figures['plot_draw_ms_mean']} ms; "
+              f"machine load average {figures['load_average_1min']} on {os.cpu_count()} cores (a task waiting for a core is "
+              "counted as long too)")
     return 0
 
 

@@ -40,13 +40,21 @@ class Console:
     """The webapp on uvicorn (in a thread) in front of a real sim + gateway."""
 
     def __init__(self, workdir: Path) -> None:
+        self.stack = webapp_fixtures.Stack(workdir, device_id="sim-console").start()
+        self.server: Any = None
+        try:
+            self._serve(workdir)
+        except BaseException:
+            self.close()  # never a simulator or gateway left behind
+            raise
+
+    def _serve(self, workdir: Path) -> None:
         import uvicorn
 
         from rehap_webapp.app import create_app
         from rehap_webapp.auth import create_user
         from rehap_webapp.settings import WebSettings
 
-        self.stack = webapp_fixtures.Stack(workdir, device_id="sim-console").start()
         self.device_id = self.stack.device_id
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -68,7 +76,7 @@ class Console:
         self.http.headers["X-CSRF-Token"] = reply.json()["csrf_token"]
         self.http.cookies.set("rehap_session", reply.cookies.get("rehap_session"))
         self.patient_id = self.http.post("/api/patients", json=PATIENT).json()["id"]
-        assert wait_for(self.device_ready, 20), "the simulated device never showed up idle"
+        assert wait_for(self.device_ready, 60), "the simulated device never showed up idle"
 
     def device(self) -> dict[str, Any]:
         return self.http.get(f"/api/devices/{self.device_id}").json()
@@ -78,8 +86,10 @@ class Console:
         return reply.status_code == 200 and reply.json()["present"] and reply.json()["state"] in ("idle", "locked")
 
     def close(self) -> None:
-        self.server.should_exit = True
-        self.thread.join(15)
+        if self.server is not None:
+            self.server.should_exit = True
+            if getattr(self, "thread", None) is not None:
+                self.thread.join(15)
         self.stack.stop()
 
 
@@ -95,7 +105,7 @@ def new_page(browser: Any, console: Console, size: str = "desktop", role: str | 
     width, height = SIZES[size]
     context = browser.new_context(viewport={"width": width, "height": height}, device_scale_factor=1,
                                   has_touch=size.startswith("tablet"))
-    context.set_default_timeout(10_000)
+    context.set_default_timeout(30_000)  # generous: a loaded 2-core VM
     page = context.new_page()
     page.on("pageerror", lambda error: page.errors.append(str(error)))
     page.errors = []

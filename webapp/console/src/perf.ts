@@ -1,18 +1,24 @@
 // Main-thread health, read by the browser tests and bench/console: every long
 // task (PerformanceObserver "longtask": > 50 ms) and the largest gap between
-// animation frames while the live plot runs.
+// animation frames while the live plot runs, and what the plot's own redraws
+// cost (so a long task can be told from the plot's work).
 export interface Perf {
   longTasks: { start: number; duration: number }[];
   maxFrameGapMs: number;
   frames: number;
   liveStates: number;
   plotDraws: number;
+  plotDrawMsMax: number;
+  plotDrawMsTotal: number;
   reset(): void;
 }
 
 export const perf: Perf = {
-  longTasks: [], maxFrameGapMs: 0, frames: 0, liveStates: 0, plotDraws: 0,
-  reset() { this.longTasks = []; this.maxFrameGapMs = 0; this.frames = 0; this.liveStates = 0; this.plotDraws = 0; },
+  longTasks: [], maxFrameGapMs: 0, frames: 0, liveStates: 0, plotDraws: 0, plotDrawMsMax: 0, plotDrawMsTotal: 0,
+  reset() {
+    this.longTasks = []; this.maxFrameGapMs = 0; this.frames = 0; this.liveStates = 0; this.plotDraws = 0;
+    this.plotDrawMsMax = 0; this.plotDrawMsTotal = 0;
+  },
 };
 (window as any).__rehapPerf = perf;
 

@@ -75,11 +75,15 @@ export class LivePlot {
       const d = this.data;
       const x = d[0];
       const last = x.length ? x[x.length - 1] : 0;
+      const began = performance.now();
       this.plot.batch(() => {
         this.plot.setData(d as uPlot.AlignedData, false);
         this.plot.setScale("x", { min: Math.max(0, last - this.windowS), max: Math.max(10, last) });
       });
+      const took = performance.now() - began;
       perf.plotDraws += 1;
+      perf.plotDrawMsMax = Math.max(perf.plotDrawMsMax, took);
+      perf.plotDrawMsTotal += took;
     });
   }
 
