@@ -9,6 +9,7 @@ packages=(
   libgtest-dev googletest nlohmann-json3-dev         # C++ tests, JSON in rehap-sim
   gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-newlib qemu-system-arm  # firmware-check, bench
   iproute2 util-linux                                # tools/loopback-only (ip, unshare)
+  faketime                                           # tests/faults: the wall-clock step (libfaketime)
 )
 # Extra packages by flag: .ci/run sets REHAP_EXTRA_PACKAGES=chromium so CI always has the
 # browser the console's tests drive (tests/console/); without it `make test` skips them, saying so.

@@ -54,9 +54,6 @@ def test_the_device_holds_then_faults_and_the_run_ends_interrupted(rig: Rig) -> 
           f"gateway's first {silent_s:.2f} s; run {done['state']} ({done['reason']})")
 
 
-@pytest.mark.xfail(reason="known bug: a restarted gateway numbers from the last COMMITTED seq, so the seqs of its "
-                          "lost last batch (already published live, and stored by the webapp) name new messages",
-                   strict=False)  # no batch was pending at the kill (a ~10 % chance): nothing to reuse
 def test_a_restarted_gateway_never_reuses_a_sequence_number_it_published() -> None:
     if not SEEN:
         pytest.skip("needs test_the_device_holds_then_faults_and_the_run_ends_interrupted")

@@ -123,7 +123,8 @@ _WRITER = textwrap.dedent(
     print("ready", flush=True)
     i = 0
     while True:
-        rec.record(make_state(i)); i += 1
+        stamped, _ = rec.record(make_state(i)); i += 1
+        print(stamped.seq, flush=True)  # "published": a subscriber may have it
         if i % 50 == 0:
             time.sleep(0.001)
     """
@@ -140,6 +141,7 @@ def test_a_gateway_killed_mid_write_leaves_whole_records_with_no_hole(tmp_path) 
         assert writer.stdout.readline().strip() == "ready"
         time.sleep(0.8)
         writer.send_signal(signal.SIGKILL)
+        published = [int(line) for line in writer.stdout.read().split()]
         writer.wait(10)
     finally:
         if writer.poll() is None:
@@ -151,8 +153,21 @@ def test_a_gateway_killed_mid_write_leaves_whole_records_with_no_hole(tmp_path) 
     assert [r[0] for r in rows] == list(range(1, len(rows) + 1))
     for seq, payload in rows:
         assert json.loads(payload)["seq"] == seq
-    with Recorder(db, device_id="d") as rec:  # and it opens again, numbering on
-        assert rec.record(make_state(0))[0].seq == len(rows) + 1
+    # seqs published but lost with the last batch are never given to other messages
+    assert published and max(published) >= len(rows)  # (often more: the batch the kill lost)
+    with Recorder(db, device_id="d") as rec:  # and it opens again, numbering on after them
+        first = rec.record(make_state(0))[0].seq
+    assert max(published) < first <= len(rows) + rec.reserve_seqs + 1
+
+
+def test_a_clean_restart_numbers_on_without_a_hole_and_a_lagging_flusher_never_hands_out_an_unreserved_seq(tmp_path) -> None:
+    with Recorder(tmp_path / "r.db", device_id="d", reserve_seqs=3, background_flush=False) as rec:
+        seqs = [rec.record(make_state(i))[0].seq for i in range(10)]  # no flush: each 3 need a reservation
+        with sqlite3.connect(tmp_path / "r.db") as db:
+            reserved = int(db.execute("SELECT value FROM meta WHERE key = 'seq_reserved'").fetchone()[0])
+        assert seqs == list(range(1, 11)) and reserved >= 10
+    with Recorder(tmp_path / "r.db", device_id="d") as rec:
+        assert rec.record(make_state(0))[0].seq == 11
 
 
 def test_a_closed_recorder_refuses_more_records(tmp_path) -> None:

@@ -13,6 +13,16 @@ never leaves half a record or a broken database. A reader always sees the
 pending batch too (:meth:`Recorder.read` flushes first), so a backfill never
 has a hole between what is on disk and what is live.
 
+Numbering never goes back, even across a crash: a message is published
+as soon as it is stamped, before its batch is committed, so a crash can
+lose seqs that subscribers (the webapp) have already seen and stored. The
+recorder therefore reserves seqs durably ahead of use (``seq_reserved`` in
+``meta``: each commit reserves ``reserve_seqs`` past the newest; a stamp
+beyond the reservation waits for one to be committed), and a restarted
+recorder numbers on after the reservation. A crash leaves a hole of at most
+``reserve_seqs`` in the numbering (what a follower reports as a gap: the
+last batch may have been lost), never two messages with one seq.
+
 Retention is bounded by count and by age (:class:`Retention`); the oldest
 records go first, the newest ``seq`` is kept in ``meta`` so numbering never
 restarts even if everything was pruned. The ``runs`` table indexes each
@@ -21,12 +31,15 @@ job's first and last ``seq``, its start and end and its final state.
 
 from __future__ import annotations
 
+import logging
 import sqlite3
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
+
+log = logging.getLogger(__name__)
 
 __all__ = ["Recorder", "RecordedRun", "Retention", "RecordingError", "Page"]
 
@@ -108,6 +121,7 @@ class Recorder:
         retention: Retention = Retention(),
         flush_interval_s: float = 0.1,
         flush_records: int = 200,
+        reserve_seqs: int = 400,
         synchronous: str = "FULL",
         background_flush: bool = True,
     ) -> None:
@@ -116,7 +130,10 @@ class Recorder:
         self.retention = retention
         self.flush_interval_s = flush_interval_s
         self.flush_records = flush_records
-        self._queue_lock = threading.Lock()  # guards _pending, _runs, _last_seq: held for microseconds
+        if reserve_seqs < 1:
+            raise ValueError(f"reserve_seqs must be at least 1, not {reserve_seqs}")
+        self.reserve_seqs = reserve_seqs
+        self._queue_lock = threading.Lock()  # guards _pending, _runs, _last_seq, _reserved: held for microseconds
         self._db_lock = threading.RLock()  # guards the connection
         self._pending: list[tuple[int, str, str | None, str | None, float, str]] = []
         self._runs: dict[str, list[Any]] = {}  # job_id -> [first, last, started, ended, state] since the last commit
@@ -138,9 +155,14 @@ class Recorder:
                 elif stored != device_id:
                     raise RecordingError(f"{self.path} records device {stored!r}, not {device_id!r}: use another --db")
             row = self._db.execute("SELECT MAX(seq) FROM records").fetchone()
+            # numbering goes on after every seq a previous run may have handed out
+            self._last_seq = max(int(row[0] or 0), int(self._meta("last_seq") or 0),
+                                 int(self._meta("seq_reserved") or 0))
+            self._reserved = self._last_seq
+            self._reserve_failed = False
+            self._reserve()
         except sqlite3.Error as error:
             raise RecordingError(f"cannot open the recording {self.path}: {error}") from error
-        self._last_seq = max(int(row[0] or 0), int(self._meta("last_seq") or 0))
         self._last_prune = 0.0
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -165,22 +187,27 @@ class Recorder:
         (seq != 0) is refused: it would be recorded twice."""
         if message.seq:
             raise RecordingError(f"{message.topic} seq {message.seq} was already recorded")
-        with self._queue_lock:
-            if self._closed:
-                raise RecordingError("the recorder is closed")
-            seq = self._last_seq + 1
-            stamped = message
-            stamped.seq = seq
-            stamped.device_id = self.device_id
-            data = stamped.to_json_bytes()  # = model_dump_json(), as bytes: encoded once
-            payload = data.decode()
-            self._last_seq = seq
-            self._pending.append(
-                (seq, stamped.topic, _kind(stamped), stamped.job_id, stamped.gateway_time_s, payload)
-            )
-            if stamped.job_id is not None:
-                self._note_run(stamped, seq)
-            backlog = len(self._pending)
+        while True:
+            with self._queue_lock:
+                if self._closed:
+                    raise RecordingError("the recorder is closed")
+                if self._last_seq < self._reserved:
+                    seq = self._last_seq + 1
+                    stamped = message
+                    stamped.seq = seq
+                    stamped.device_id = self.device_id
+                    data = stamped.to_json_bytes()  # = model_dump_json(), as bytes: encoded once
+                    payload = data.decode()
+                    self._last_seq = seq
+                    self._pending.append(
+                        (seq, stamped.topic, _kind(stamped), stamped.job_id, stamped.gateway_time_s, payload)
+                    )
+                    if stamped.job_id is not None:
+                        self._note_run(stamped, seq)
+                    backlog = len(self._pending)
+                    break
+            # the flusher fell behind by reserve_seqs (rare): no seq is handed out unreserved
+            self._reserve_now()
         if backlog >= self.flush_records:
             self._wake.set()
         return stamped, data
@@ -222,6 +249,7 @@ class Recorder:
                             (job_id, first, last, started, ended, state),
                         )
                     self._set_meta("last_seq", str(last_seq))
+                    reserved = self._reserve_in_transaction(last_seq)
             except BaseException:
                 with self._queue_lock:  # nothing was written: put it back, in order, for the next try
                     self._pending[:0] = batch
@@ -234,6 +262,7 @@ class Recorder:
                             newer[4] = newer[4] or run[4]
                             newer[3] = newer[3] or run[3]
                 raise
+            self._note_reserved(reserved)
             if time.monotonic() - self._last_prune >= self.retention.prune_every_s:
                 self._prune_locked()
 
@@ -320,6 +349,8 @@ class Recorder:
         with self._db_lock:
             try:
                 self.flush()
+                with self._transaction():  # every seq handed out is on disk: a clean restart numbers on without a hole
+                    self._set_meta("seq_reserved", str(self._last_seq))
             finally:
                 self._db.close()
 
@@ -341,6 +372,40 @@ class Recorder:
                 time.sleep(self.flush_interval_s)  # kept queued; retried at the next tick
 
     # ------------------------------------------------------------------ helpers
+
+    def _reserve_in_transaction(self, last_seq: int) -> int:
+        reserved = last_seq + self.reserve_seqs
+        self._set_meta("seq_reserved", str(reserved))
+        return reserved
+
+    def _note_reserved(self, reserved: int) -> None:
+        with self._queue_lock:
+            self._reserved = max(self._reserved, reserved)
+
+    def _reserve(self) -> None:
+        """Commit a reservation past the newest seq handed out (db lock held or not needed)."""
+        with self._queue_lock:
+            last_seq = self._last_seq
+        with self._transaction():
+            reserved = self._reserve_in_transaction(last_seq)
+        self._note_reserved(reserved)
+
+    def _reserve_now(self) -> None:
+        """A reservation now, on the publishing thread. If the disk refuses it
+        the numbering goes on unreserved (the publishing path must not fail:
+        it carries the device's supervision), said once in the log; only a
+        crash while the disk fails can then repeat a seq."""
+        with self._db_lock:
+            try:
+                self._reserve()
+            except sqlite3.Error as error:
+                if not self._reserve_failed:
+                    log.error("cannot reserve sequence numbers in %s (%s): numbering goes on unreserved", self.path, error)
+                self._reserve_failed = True
+                with self._queue_lock:
+                    self._reserved = max(self._reserved, self._last_seq + self.reserve_seqs)
+            else:
+                self._reserve_failed = False
 
     def _transaction(self) -> "_Transaction":
         return _Transaction(self._db)
