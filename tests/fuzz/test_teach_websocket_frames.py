@@ -103,6 +103,7 @@ def test_frames_that_are_not_viser_messages_are_dropped_and_the_socket_goes_on(t
         _close(session)
 
 
+@pytest.mark.filterwarnings("ignore:\\[viser\\]:UserWarning")  # viser warns of each field of the wrong type
 def test_malformed_viser_messages_leave_viser_serving_everyone_else(teach_web) -> None:
     """Viser drops the connection of a client that sends a message it cannot build (a missing
     field: viser/infra/_messages.py raises in its handler); the proxy then closes the browser's
