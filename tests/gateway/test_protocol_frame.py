@@ -18,6 +18,7 @@ from rehap_gateway.protocol import (
     crc16,
     encode_frame,
 )
+from rehap_gateway.protocol.checksum import crc16_ok
 
 payloads = st.binary(min_size=0, max_size=MAX_PAYLOAD_BYTES)
 frames = st.tuples(st.integers(0, 255), payloads)
@@ -118,3 +119,14 @@ def test_fast_crc_is_the_bitwise_one(data):
     from rehap_gateway.protocol.checksum import crc16_bitwise
 
     assert crc16(data) == crc16_bitwise(data)
+
+
+@given(st.binary(max_size=MAX_PAYLOAD_BYTES + 2), st.integers(0, 0xFFFF), st.integers(0, 8 * (MAX_PAYLOAD_BYTES + 4) - 1))
+def test_crc16_ok_holds_exactly_for_data_followed_by_its_crc(data, other, flip):
+    crc = crc16(data)
+    good = data + crc.to_bytes(2, "little")
+    assert crc16_ok(good) and crc16_ok(bytearray(good)) and crc16_ok(memoryview(good))
+    assert crc16_ok(data + other.to_bytes(2, "little")) == (other == crc)
+    corrupted = bytearray(good)
+    corrupted[flip // 8 % len(good)] ^= 1 << flip % 8
+    assert not crc16_ok(corrupted)  # CRC-16 detects every single-bit error

@@ -34,7 +34,7 @@ from rehap_gateway.protocol import (
     fnv1a32,
     protocol_description,
 )
-from rehap_gateway.protocol.checksum import crc16_bitwise
+from rehap_gateway.protocol.checksum import crc16_bitwise, crc16_ok
 
 VECTORS = json.loads((pathlib.Path(__file__).parents[2] / "device/vectors/protocol.json").read_text())
 BY_NAME = {cls.NAME: cls for cls in MESSAGE_CLASSES.values()}
@@ -74,6 +74,7 @@ def test_checksum_check_values(name):
         assert function(data) == case.get("crc", case.get("hash"))
         if name == "crc16":
             assert crc16_bitwise(data) == case["crc"]
+            assert crc16_ok(data + case["crc"].to_bytes(2, "little"))
 
 
 @pytest.mark.parametrize("case", VECTORS["messages"], ids=lambda c: c["case"])

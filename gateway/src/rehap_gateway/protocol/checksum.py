@@ -18,12 +18,14 @@ from __future__ import annotations
 import binascii
 import zlib
 
-__all__ = ["crc16", "crc16_bitwise", "crc32", "fnv1a32"]
+__all__ = ["crc16", "crc16_bitwise", "crc16_ok", "crc32", "fnv1a32"]
 
 # CRC-16/MCRF4XX is the reflected twin of CRC-16/XMODEM, which the standard
 # library computes in C (binascii.crc_hqx). Reflecting every input byte and
 # then the result turns one into the other, which is about fifty times
 # faster than the bitwise loop below at a 100 Hz report rate's frame sizes.
+# (The table in the frame's bytes is XMODEM's CRC over the reflected bytes,
+# big-endian, which is why crc16_ok's residue test works on them.)
 _REFLECT_BYTE = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 
 
@@ -33,6 +35,16 @@ def crc16(data: bytes | bytearray | memoryview) -> int:
         data = data.tobytes()
     crc = binascii.crc_hqx(data.translate(_REFLECT_BYTE), 0xFFFF)
     return (_REFLECT_BYTE[crc & 0xFF] << 8) | _REFLECT_BYTE[crc >> 8]
+
+
+def crc16_ok(data: bytes | bytearray | memoryview) -> bool:
+    """Whether ``data`` ends in the CRC-16 of what comes before it (low
+    byte first), as a frame without its sync byte does. The CRC of a
+    message followed by its own CRC is 0 (no final XOR), so this is one
+    pass without splitting the frame or reflecting the result."""
+    if isinstance(data, memoryview):
+        data = data.tobytes()
+    return binascii.crc_hqx(data.translate(_REFLECT_BYTE), 0xFFFF) == 0
 
 
 def crc16_bitwise(data: bytes | bytearray | memoryview) -> int:

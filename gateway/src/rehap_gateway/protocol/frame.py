@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from enum import StrEnum
 
-from .checksum import crc16
+from .checksum import crc16, crc16_ok
 from .errors import EncodeError
 
 __all__ = [
@@ -138,7 +138,7 @@ class FrameDecoder:
             # loop below would find the same; this skips its buffer copies.
             size = len(data)
             if MIN_FRAME_BYTES <= size <= MAX_FRAME_BYTES and data[0] == size and data[-1] == SYNC \
-                    and crc16(data[:-3]) == data[-3] | (data[-2] << 8):
+                    and crc16_ok(data[:-1]):
                 counters.frames += 1
                 return [Frame(data[1], bytes(data[2:-3]))]
         buf += data
@@ -174,10 +174,9 @@ class FrameDecoder:
                 error = FrameError.MISSING_SYNC
                 counters.missing_sync += 1
             else:
-                crc_at = pos + length - 3
-                if crc16(buf[pos:crc_at]) == buf[crc_at] | (buf[crc_at + 1] << 8):
+                if crc16_ok(buf[pos : pos + length - 1]):
                     counters.frames += 1
-                    out.append(Frame(buf[pos + 1], bytes(buf[pos + 2 : crc_at])))
+                    out.append(Frame(buf[pos + 1], bytes(buf[pos + 2 : pos + length - 3])))
                     pos += length
                     continue
                 # A bad CRC with the sync where expected may still be a wrong
