@@ -92,6 +92,20 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
             in_path[0] += time.thread_time() - t0
 
     link_module.DeviceLink._on_data = timed
+    # And inside it, the protocol's receive path: frame decode + message decode.
+    in_decode = [0.0]
+
+    def timed_decode(function):
+        def wrapper(*args):
+            t0 = time.thread_time()
+            try:
+                return function(*args)
+            finally:
+                in_decode[0] += time.thread_time() - t0
+        return wrapper
+
+    link_module.decode_frame = timed_decode(link_module.decode_frame)
+    link_module.FrameDecoder.feed = timed_decode(link_module.FrameDecoder.feed)
     service = GatewayService(url, device_id="bench")
     reports = [0]
     count = lambda report: reports.__setitem__(0, reports[0] + 1)  # noqa: E731
@@ -125,7 +139,7 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
         r0, cpu0, wall0, pub0 = reports[0], time.process_time(), time.monotonic(), server.published
         load0 = os.getloadavg()
         threads0 = thread_cpu_s()
-        path0, put0 = in_path[0], put_s[0]
+        path0, put0, decode0 = in_path[0], put_s[0], in_decode[0]
         if profiler:
             profiler.enable()
         await asyncio.sleep(seconds)
@@ -133,7 +147,7 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
             profiler.disable()
         r1, cpu1, wall1, pub1 = reports[0], time.process_time(), time.monotonic(), server.published
         threads1 = thread_cpu_s()
-        path1, put1 = in_path[0], put_s[0]
+        path1, put1, decode1 = in_path[0], put_s[0], in_decode[0]
         load1 = os.getloadavg()
         job_state = service.runner.job.state.value if service.runner.job else None
         await service.stop()
@@ -144,6 +158,7 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
         "cpu_percent_of_core": 100 * (cpu1 - cpu0) / (wall1 - wall0),
         "read_path_us_per_report": (path1 - path0) / max(1, n) * 1e6,
         "put_us_per_report": (put1 - put0) / max(1, n) * 1e6,
+        "decode_us_per_report": (decode1 - decode0) / max(1, n) * 1e6,
         "loadavg_1m": (load0[0] + load1[0]) / 2, "job_state_at_end": job_state,
         "threads_us_per_report": {name: (threads1[name] - threads0.get(name, 0.0)) / max(1, n) * 1e6
                                   for name in threads1 if threads1[name] - threads0.get(name, 0.0) > 0},
@@ -185,7 +200,8 @@ def main() -> int:
     print(f"gateway CPU per report: {result['cpu_us_per_report']:.0f} us (all threads)   "
           f"= {result['cpu_percent_of_core']:.2f} % of one core   goal <= 5 %")
     print(f"  of which the read path (serial bytes -> decode -> listeners -> record -> put; reader thread or loop): "
-          f"{result['read_path_us_per_report']:.0f} us, Zenoh's put in it {result['put_us_per_report']:.0f} us")
+          f"{result['read_path_us_per_report']:.0f} us, Zenoh's put in it {result['put_us_per_report']:.0f} us, "
+          f"frame + message decode in it {result['decode_us_per_report']:.0f} us")
     by_thread = sorted(result["threads_us_per_report"].items(), key=lambda kv: -kv[1])
     print("  by thread (us per report, 10 ms clock ticks): " + ", ".join(f"{k} {v:.0f}" for k, v in by_thread))
     print(f"machine: {os.cpu_count()} CPUs, load average (1 min) {result['loadavg_1m']:.2f} while measuring"
