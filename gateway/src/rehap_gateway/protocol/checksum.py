@@ -24,8 +24,8 @@ __all__ = ["crc16", "crc16_bitwise", "crc16_ok", "crc32", "fnv1a32"]
 # library computes in C (binascii.crc_hqx). Reflecting every input byte and
 # then the result turns one into the other, which is about fifty times
 # faster than the bitwise loop below at a 100 Hz report rate's frame sizes.
-# (The table in the frame's bytes is XMODEM's CRC over the reflected bytes,
-# big-endian, which is why crc16_ok's residue test works on them.)
+# So a frame's CRC field with its bytes reflected is XMODEM's CRC of the
+# reflected frame, big-endian: why crc16_ok's residue test works there too.
 _REFLECT_BYTE = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 
 
