@@ -91,11 +91,11 @@ export function teachPanel(box: HTMLElement, context: EditorContext): () => void
       try {
         const reply = await fetch(`/api/teach/lines?view=${encodeURIComponent(view)}&after=${after}&wait_s=${POLL_WAIT_S}`,
                                   { credentials: "same-origin", signal: mine.signal });
-        if (!reply.ok) {
-          if (reply.status === 404) { view = null; sessionStorage.removeItem(VIEW_KEY); await open(); }
+        const data = reply.ok ? await reply.json() : null;
+        if (!data || data.closed) {  // the view went (evicted): open a new one, which polls again
+          if (reply.status === 404 || data?.closed) { view = null; sessionStorage.removeItem(VIEW_KEY); await open(); }
           return;
         }
-        const data = await reply.json();
         for (const line of data.lines) {
           after = Math.max(after, line.seq);
           context.appendLine(line.text);
