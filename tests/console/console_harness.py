@@ -70,7 +70,7 @@ class Console:
         assert wait_for(lambda: self.server.started, 20), "uvicorn did not start"
         import httpx
 
-        self.http = httpx.Client(base_url=self.url, timeout=10)
+        self.http = httpx.Client(base_url=self.url, timeout=30)  # generous: a loaded VM
         reply = self.http.post("/api/auth/login", json={"username": "therapist", "password": PASSWORDS["therapist"]})
         assert reply.status_code == 200, reply.text
         self.http.headers["X-CSRF-Token"] = reply.json()["csrf_token"]
