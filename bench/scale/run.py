@@ -97,7 +97,7 @@ def recorder_lag(workdir: Path, browsers: list[Browser]) -> list[int]:
     """Per run, how many of its job's records the gateway has recorded that the webapp has not (yet)."""
     lags = []
     with read_only(workdir / "webapp.sqlite3") as web:
-        for b in browsers:
+        for b in (b for b in browsers if b.run_id):
             job_id, stored = web.execute("SELECT job_id, (SELECT count(*) FROM run_records WHERE run_id = runs.id) "
                                          "FROM runs WHERE id = ?", (b.run_id,)).fetchone()
             with read_only(workdir / f"gateway-{b.device}.sqlite3") as gw:
@@ -134,6 +134,8 @@ async def browse(b: Browser, out: Outcome, stop: asyncio.Event) -> None:
         if stop.is_set():
             break
         labels = ["GET /api/runs/{run}"] + [label for p, label in MIX if rng.random() < p]
+        if not b.run_id:  # its device never took the run: the pages without one
+            labels = [label for label in labels if "{run}" not in label]
         for label in labels:
             task = asyncio.create_task(one(label, rng.random() * 0.9))
             pending.add(task)
@@ -240,8 +242,9 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
                 say(f"start on {b.device} refused ({run.status_code} {run.json().get('detail')}); again in 2 s")
                 out.refused_starts.append(f"{b.device}: {run.status_code} {run.json().get('detail')}")
                 await asyncio.sleep(2.0)
-            else:
-                raise RuntimeError(f"{b.device} refused {START_TRIES} starts; see {procs.workdir}")
+            else:  # measured without it: the figures say which device had no run
+                say(f"{b.device} refused {START_TRIES} starts: it runs nothing in this measurement")
+                continue
             b.run_id = run.json()["id"]
         await asyncio.sleep(WARMUP_S)
         stop_rest = asyncio.Event()
@@ -270,12 +273,12 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
                 out.profiles.extend(summarize(path))
         stop_live.set()
         await finish(live_tasks, 30, "WebSocket clients")
-        for b in browsers:  # the therapists stop their runs
+        for b in (b for b in browsers if b.run_id):  # the therapists stop their runs
             await timed(b.client, out.start_latencies, "POST /api/runs/{run}/cancel", "POST",
                         f"/api/runs/{b.run_id}/cancel", None, (200, 409))
 
         async def all_final() -> bool:
-            for b in browsers:
+            for b in (b for b in browsers if b.run_id):
                 out.runs[b.run_id] = (await timed(b.client, {}, "", "GET", f"/api/runs/{b.run_id}")).json()
             return all(r["state"] in ("completed", "cancelled", "failed", "interrupted") for r in out.runs.values())
 
@@ -307,7 +310,7 @@ class Loss:
 def telemetry_loss(workdir: Path, web_db: Path, out: Outcome) -> list[Loss]:
     losses = []
     with read_only(web_db) as web:
-        for b in out.browsers:
+        for b in (b for b in out.browsers if b.run_id):
             run = out.runs[b.run_id]
             stored = {row[0] for row in web.execute("SELECT seq FROM run_records WHERE run_id = ?", (b.run_id,))}
             gaps = json.loads(web.execute("SELECT gaps FROM runs WHERE id = ?", (b.run_id,)).fetchone()[0] or "[]")
@@ -359,7 +362,7 @@ def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, l
           f"{sum(l.gaps_declared for l in losses):5d}")
     print("  gateway: the job's records in the gateway's recording; webapp: stored for the run; missing: in the "
           "first, not the second; serial: state reports lost between device and gateway (device clock holes)")
-    if out.lag:
+    if out.lag and out.lag[-1]:
         print(f"  the webapp's recorder behind the gateways at the end of the window: worst run {max(out.lag[-1])} "
               f"records, all runs {sum(out.lag[-1])}")
     for run in out.runs.values():
