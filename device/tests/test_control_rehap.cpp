@@ -209,6 +209,38 @@ TEST(RehapPid, IntegratorIsClampedWhenNotSaturated) {
   EXPECT_FLOAT_EQ(pid.integral_duty(), 0.3f);
 }
 
+// Racing (faster than commanded by race_margin): lifting, the integral is
+// given back at race_bleed_lifting_duty_s (the worm stops a link that loses
+// drive); lowering at race_bleed_duty_s.
+float race_bleed_per_second(float reference_deg_s) {
+  RehapPid::Config c = bare(Link::kTibia);
+  c.kp_per_deg = 0.0f;
+  c.kv_ff_per_deg_s = 0.0f;
+  c.race_margin_deg_s = 4.0f;
+  c.race_bleed_duty_s = 3.0f;
+  c.race_bleed_lifting_duty_s = 8.0f;
+  c.stuck_time_s = 0.04f;
+  c.integral_limit_duty = 1.0f;
+  RehapPid pid(c);
+  pid.set_leg(LegModel::from_patient(1.65f, 60.0f));
+  // Knee at 90 with the femur at 90: the shank level, gravity bending the
+  // knee, so moving down (extending) lifts it and moving up lowers it.
+  float meas = 90.0f;
+  const float step = reference_deg_s > 0.0f ? 0.09f : -0.09f;  // a count every period: 36 deg/s
+  float before = 0.0f;
+  for (int i = 0; i < 18; ++i) {
+    meas += step;
+    pid.update(sample(meas, reference_deg_s, meas, 0.0f, 90.0f), kDt);
+    if (i == 9) before = pid.integral_duty();
+  }
+  return (before - pid.integral_duty()) * (reference_deg_s > 0.0f ? 1.0f : -1.0f) / (8 * kDt);
+}
+
+TEST(RehapPid, RaceBleedIsFasterLifting) {
+  EXPECT_NEAR(race_bleed_per_second(-5.0f), 8.0f, 1e-2f);  // extending: lifting the shank
+  EXPECT_NEAR(race_bleed_per_second(5.0f), 3.0f, 1e-2f);   // bending: lowering it
+}
+
 TEST(RehapPid, IntegratorRemovesASteadyError) {
   RehapPid::Config c = bare(Link::kFemur);
   c.kv_ff_per_deg_s = 0.0f;

@@ -52,6 +52,7 @@ RehapPid::Config RehapPid::femur_defaults() {
   c.stuck_time_s = 0.04f;
   c.stuck_travel_deg = 0.2f;
   c.race_bleed_duty_s = 3.0f;
+  c.race_bleed_lifting_duty_s = 3.0f;  // the hip: 1 % of duty is 0.4 deg/s
   c.restart_margin_duty = 0.05f;
   c.max_duty = 1.0f;
   c.max_slew_duty_s = 8.0f;
@@ -82,6 +83,10 @@ RehapPid::Config RehapPid::tibia_defaults() {
   c.gravity_lower_gain = 0.05f;
   c.gravity_lower_breakaway_gain = 0.15f;
   c.coulomb_duty = 0.046f;
+  // Lifting, 8 duty/s stops a motor 30 % stronger than assumed overspeeding
+  // after breaking loose (3: 20 of the bench's 73 possible runs missed, 8: 14,
+  // 10: 14 others, 15: 20, limit cycles).
+  c.race_bleed_lifting_duty_s = 8.0f;
   return c;
 }
 
@@ -105,6 +110,7 @@ void RehapPid::configure(const Config& config) {
   ki_dt_ = config.ki_per_deg_s * dt;
   breakaway_step_ = config.breakaway_rate_duty_s * dt;
   race_bleed_step_ = config.race_bleed_duty_s * dt;
+  race_bleed_lifting_step_ = config.race_bleed_lifting_duty_s * dt;
   rise_step_ = config.max_slew_duty_s * dt;
   fall_step_ = config.max_release_duty_s * dt;
   catch_ff_ = config.kv_ff_per_deg_s * config.catch_speed_deg_s;
@@ -369,9 +375,16 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
     // than race_margin (a feed-forward or a learnt integral too high, most
     // likely just after breaking loose): give the integral back at the
     // race_bleed rate, long before the overspeed monitor (1.2 v_max, 20 ms).
+    // Lifting a load, the bleed is faster (race_bleed_lifting_duty_s): less
+    // drive only slows a lifting link, its worm holds it.
     const bool racing = !is_zero(w) && sign_f(speed_deg_s) == sign_f(w) &&
                         gt_f(abs_f(speed_deg_s) - commanded_speed, config_.race_margin_deg_s);
-    if (racing) candidate_integral -= sign_f(w) * (nominal ? race_bleed_step_ : config_.race_bleed_duty_s * dt_s);
+    if (racing) {
+      const bool lifting = !lowering_ && !is_zero(load);
+      const float step = !lifting ? (nominal ? race_bleed_step_ : config_.race_bleed_duty_s * dt_s)
+                                  : (nominal ? race_bleed_lifting_step_ : config_.race_bleed_lifting_duty_s * dt_s);
+      candidate_integral -= sign_f(w) * step;
+    }
     racing_ = racing && lowering_;
     candidate_integral = clamp_f(candidate_integral, -config_.integral_limit_duty, config_.integral_limit_duty);
     // Racing while lowering: the worm's stiction let go (the knee jumps from

@@ -67,6 +67,15 @@
 // brings it back to a stop at ~0.56, and ramping from there at 0.6 duty/s
 // did not restart it within the stall monitor's 200 ms.
 //
+// Race bleed, by direction: lifting a load (a leg model, the link moving the
+// way its holding torque points), a racing link gives its integral back
+// at race_bleed_lifting_duty_s (knee 8 duty/s: the knee of a motor 30 %
+// stronger than assumed broke loose at 0.7 of a 0.95 feed-forward and
+// overspeeded at 3 duty/s; less drive only slows a lifting link, the worm
+// holds it); lowering, or without a leg model, at race_bleed_duty_s (3;
+// lowering, the drive is also cut, and a faster bleed let the knee lag into
+// following errors).
+//
 // Cost: the leg model's two cosines are most of a period's soft-float work,
 // and the angles move at most 0.075 deg per PD period, so the holding torque
 // is re-evaluated only when either angle has moved more than
@@ -110,7 +119,8 @@ class RehapPid final : public Controller {
     float catch_speed_deg_s;
     float breakaway_rate_duty_s;
     float race_margin_deg_s;  // faster than commanded by this: bleed the integral
-    float race_bleed_duty_s;  // ... at this rate
+    float race_bleed_duty_s;  // ... at this rate (lowering)
+    float race_bleed_lifting_duty_s;  // ... lifting (the worm stops a link that loses its drive)
     float stuck_time_s;       // moving reference, no count for this long: ramp as at breakaway
     float stuck_travel_deg;   // ... while the reference moved this far (two counts and more)
     float restart_margin_duty;  // stuck again: start the ramp this far below the last breakaway (0: off)
@@ -194,6 +204,7 @@ class RehapPid final : public Controller {
   float ki_dt_ = 0.0f;
   float breakaway_step_ = 0.0f;
   float race_bleed_step_ = 0.0f;
+  float race_bleed_lifting_step_ = 0.0f;
   float rise_step_ = 0.0f;
   float fall_step_ = 0.0f;
   float catch_ff_ = 0.0f;
