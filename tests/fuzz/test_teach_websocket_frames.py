@@ -2,9 +2,8 @@
 bad frames. Random bytes, text frames, msgpack that is not a viser message
 and a frame over the proxy's MAX_CLIENT_FRAME are dropped by the proxy (by
 design: teach/proxy.py) and the same socket still works (a camera message
-gets the scene drawn). Viser message types with random fields go through to
-viser, which drops that client; viser and everyone else go on. That the
-browser then sees a plain close is a known fault (strict xfail below)."""
+gets the scene drawn). Viser message types with random fields that viser could not build are
+dropped by the proxy (viser would drop that client); the socket goes on."""
 
 from __future__ import annotations
 
@@ -129,9 +128,6 @@ def test_malformed_viser_messages_leave_viser_serving_everyone_else(teach_web) -
     _assert_a_new_client_gets_the_scene(teach_web, therapist, view)
 
 
-@pytest.mark.xfail(reason="the proxy forwards any message with a viser type; viser then drops the client "
-                          "(TypeError building it), and the browser sees a plain 1000 close. To fix in "
-                          "teach/proxy.py: build the message as viser would and drop it if that fails", strict=True)
 def test_a_malformed_viser_message_is_dropped_and_the_socket_goes_on(teach_web) -> None:
     therapist = teach_web.client("therapist")
     teach = teach_web.app.state.teach

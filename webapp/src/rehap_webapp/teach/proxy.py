@@ -16,7 +16,8 @@ once it is logged out, expired or revoked the socket is closed with 4401
 (and a new one is refused at its handshake). Every client -> server
 frame is decoded (msgpack, a ``type`` field) and the ones in
 ``REFUSED_CLIENT_MESSAGES`` — viser's share-tunnel request and disconnect —
-are dropped and logged; so are frames that are not viser messages at all.
+are dropped and logged; so are frames that are not viser messages at all,
+or that viser could not build (a missing or unknown field).
 """
 
 from __future__ import annotations
@@ -26,12 +27,13 @@ import logging
 from typing import Any
 
 import httpx
-import msgspec
 import websockets
 from fastapi import WebSocket, WebSocketDisconnect
 from starlette.responses import Response
 from websockets.asyncio.client import connect
 from websockets.typing import Subprotocol
+
+from viser._messages import Message as ViserMessage  # what viser's server builds every client frame as
 
 from ..live import _signed_out
 from .server import REFUSED_CLIENT_MESSAGES, TeachServer, upstream_path
@@ -54,13 +56,14 @@ SECURITY_HEADERS = {
 
 
 def client_message_type(frame: bytes) -> str | None:
-    """The ``type`` of a viser client -> server message, or None if it is not one."""
+    """The ``type`` of a viser client -> server message, or None if it is not
+    one viser can build. It is built here as viser's server would build it
+    (a known type with exactly its fields): one it cannot build would make
+    viser drop that browser's connection."""
     try:
-        message = msgspec.msgpack.decode(frame)
-    except (msgspec.DecodeError, ValueError, TypeError):
+        return type(ViserMessage.deserialize(frame)).__name__
+    except Exception:  # noqa: BLE001 - anything viser could not build is not passed on
         return None
-    kind = message.get("type") if isinstance(message, dict) else None
-    return kind if isinstance(kind, str) else None
 
 
 async def proxy_http(teach: TeachServer, path: str, query: str, accept_encoding: str | None) -> Response:
