@@ -154,7 +154,7 @@ def test_a_gateway_killed_mid_write_leaves_whole_records_with_no_hole(tmp_path) 
     for seq, payload in rows:
         assert json.loads(payload)["seq"] == seq
     # seqs published but lost with the last batch are never given to other messages
-    assert published and max(published) >= len(rows)  # (often more: the batch the kill lost)
+    assert len(published) > 100  # (its last stamps may be on disk unprinted, or printed and lost with their batch)
     with Recorder(db, device_id="d") as rec:  # and it opens again, numbering on after them
         first = rec.record(make_state(0))[0].seq
     assert max(published) < first <= len(rows) + rec.reserve_seqs + 1
