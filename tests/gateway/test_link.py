@@ -12,7 +12,7 @@ import pytest
 from conftest import run_async
 
 from rehap_gateway.link import KEEPALIVE_MS, DeviceLink, LinkError, SerialTransport, open_port
-from rehap_gateway.protocol import MAX_FRAME_BYTES, SYNC, FrameDecoder, HostHeartbeat, decode_frame
+from rehap_gateway.protocol import MAX_FRAME_BYTES, SYNC, Ack, FrameDecoder, HostHeartbeat, decode_frame, encode_message_frame
 
 
 @pytest.mark.parametrize("url", ["/dev/null", "loop://", "socket://127.0.0.1:9"])
@@ -103,3 +103,26 @@ def test_a_poll_that_heartbeats_writes_no_keep_alive_beside_it():
     assert [type(decode_frame(f)) for f in frames] == [HostHeartbeat]
     assert frames[0].seq == 11, "the sender's own, in the window"
     assert link.counters.keepalives == 0
+
+
+def test_each_message_is_delivered_with_what_its_own_frame_acknowledged():
+    """A report's queue credits count the commands the device had when it
+    sent it: exactly those its frame acknowledges (every device frame's seq
+    byte is the device's next expected seq). Acks read after it in the same
+    read must not count for it, or the runner over-fills the device's queue
+    (queue_full under load, when reads carry several frames)."""
+    from test_position import report
+
+    now = [1000]
+    seen = []
+    link = DeviceLink(lambda m, t: seen.append((m.NAME, link.acked_at_message)), lambda r: None, clock=lambda: now[0])
+    link.transport = _FakeTransport()
+    link.sender.start_session(now[0], first_seq=10)
+    link.sender.data_to_send()
+    link.sender.on_device_frame(11, 0x82, now[0])  # identify answered: the device expects 11
+    before = link.sender.acknowledged_through
+    first, second = (link.submit(HostHeartbeat(host_time_ms=i)) for i in (1, 2))  # seqs 11 and 12
+    # one read: a report sent before the device had either, then an ack of both
+    link._on_data(encode_message_frame(11, report()) + encode_message_frame(13, Ack()))
+    assert seen == [("state_report", before), ("ack", second)], seen
+    assert before < first < second == link.sender.acknowledged_through

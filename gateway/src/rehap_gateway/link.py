@@ -369,6 +369,7 @@ class DeviceLink:
         self._clock = clock
         self.decoder = FrameDecoder()
         self.sender = HostSender()
+        self.acked_at_message = 0  # sender.acknowledged_through as of the message being delivered
         self.lock = threading.RLock()  # the sender, the writes and the poll step's bookkeeping
         self.counters = DeviceLinkCounters()
         self.transport: SerialTransport | None = None
@@ -489,13 +490,13 @@ class DeviceLink:
             return
         now = self._clock()
         on_loop = self._on_loop_thread()
-        to_loop: list[tuple[DeviceMessage, int]] = []
+        to_loop: list[tuple[DeviceMessage, int, int]] = []
         with self.lock:
             frames = self.decoder.feed(data)
             if self.decoder.counters.errors != self._host_errors:
                 self._host_errors = self.decoder.counters.errors
                 self._noisy_until_ms = now + NOISY_HOLD_MS
-            messages: list[DeviceMessage] = []
+            messages: list[tuple[DeviceMessage, int]] = []  # with what was acknowledged at its frame
             for frame in frames:
                 self.last_rx_ms = now
                 self.sender.on_frame(frame, now)
@@ -512,10 +513,10 @@ class DeviceLink:
                     if self._device_bad_frames is not None and message.bad_frames != self._device_bad_frames:
                         self._noisy_until_ms = now + NOISY_HOLD_MS
                     self._device_bad_frames = message.bad_frames
-                messages.append(message)
+                messages.append((message, self.sender.acknowledged_through))
             self._flush(wake=False)
         off_loop = self._off_loop
-        for message in messages:
+        for message, acked in messages:
             if off_loop is not None and not to_loop and self._posted == self._delivered:
                 try:
                     if off_loop(message, now):
@@ -525,9 +526,9 @@ class DeviceLink:
                     log.exception("device message listener failed on %s (reader thread)", message.NAME)
                     continue
             if on_loop:
-                self._deliver_one(message, now)
+                self._deliver_one(message, now, acked)
             else:
-                to_loop.append((message, now))
+                to_loop.append((message, now, acked))
         if to_loop and self._loop is not None:
             self._posted += len(to_loop)
             try:
@@ -535,15 +536,19 @@ class DeviceLink:
             except RuntimeError:  # the loop is closed: nobody to tell
                 pass
 
-    def _deliver(self, batch: list[tuple[DeviceMessage, int]]) -> None:
-        for message, now in batch:
+    def _deliver(self, batch: list[tuple[DeviceMessage, int, int]]) -> None:
+        for message, now, acked in batch:
             try:
                 if not self._closed:
-                    self._deliver_one(message, now)
+                    self._deliver_one(message, now, acked)
             finally:
                 self._delivered += 1
 
-    def _deliver_one(self, message: DeviceMessage, now: int) -> None:
+    def _deliver_one(self, message: DeviceMessage, now: int, acked: int) -> None:
+        # What the device had acknowledged when this message's frame came: a
+        # report's queue credits count the commands acknowledged before it,
+        # not those whose acks were read after it in the same batch.
+        self.acked_at_message = acked
         try:
             self._on_message(message, now)
         except Exception:  # noqa: BLE001 - a listener's bug must not kill the link

@@ -261,7 +261,9 @@ class JobRunner:
             return
         link = self.control.connection.link
         if link is not None:
-            self._stream(job, report, link.sender.acknowledged_through)
+            # acknowledged as of this report's frame (not as of now): the
+            # acks read after it are of segments its credits do not count
+            self._stream(job, report, link.acked_at_message)
         now = monotonic_ms()
         if now - self._last_progress_ms >= PROGRESS_PERIOD_MS:
             self._last_progress_ms = now
