@@ -79,11 +79,16 @@ class _Client:
                 await self.websocket.send_text(json.dumps(message))
             except asyncio.TimeoutError:
                 pass
-            if time.monotonic() >= next_due:
+            now = time.monotonic()
+            if now >= next_due:
                 latest, self.latest = self.latest, {}
                 for record in latest.values():
                     await self.websocket.send_text(record.model_dump_json())
-                next_due = time.monotonic() + 1.0 / self.state_hz
+                # on a fixed beat from the last due time, so sending takes no
+                # share of the rate; a client more than a period behind
+                # starts a new beat instead of getting a burst
+                period = 1.0 / self.state_hz
+                next_due = next_due + period if now - next_due < period else now + period
 
 
 class LiveHub:
