@@ -172,6 +172,26 @@ def test_an_unlock_refused_for_an_unknown_position_fails_the_job_saying_what_to_
     run_async(main(), 10)
 
 
+@pytest.mark.parametrize("patient, expected", [
+    ({"patient_height_m": 1.8, "patient_weight_kg": 80.0}, (1.8, 80.0)),
+    ({}, (0.0, 0.0)),  # the gateway's capture-mode settings: no leg model
+])
+def test_a_jog_configures_the_device_with_the_patient_it_names(patient, expected):
+    async def main():
+        service, device, _ = scripted(position_valid=True)
+        reporter = asyncio.get_running_loop().create_task(device.reporting())
+        try:
+            reply = await service.command(api.Jog(femur_deg=13.0, **patient))
+            assert reply.accepted, reply
+            await until(lambda: any(isinstance(m, Configure) for m in device.sent), 2)
+            (configure,) = [m for m in device.sent if isinstance(m, Configure)]
+            assert (configure.patient_height_m, configure.patient_weight_kg) == pytest.approx(expected)
+        finally:
+            reporter.cancel()
+
+    run_async(main(), 10)
+
+
 def test_set_position_is_refused_where_it_cannot_apply_and_the_devices_refusal_is_passed_on():
     async def main():
         service, device, _ = scripted(position_valid=False)

@@ -21,6 +21,8 @@ control) and ``jog.py``.
 
 from __future__ import annotations
 
+import dataclasses
+
 import logging
 import time
 from typing import Any, Callable
@@ -82,8 +84,8 @@ class GatewayService:
         self.runner = JobRunner(self.control, self._on_job)
         self.commands = DeviceCommands(self.control, self.runner)
         self.jogger = Jogger(self.control, self.runner)
-        #: configure's controller and patient for capture mode (the Jog command
-        #: names only targets and limits)
+        #: configure's controller and patient for capture mode (a Jog command
+        #: names targets and limits, and may name the patient's height and weight)
         self.jog_patient = PatientSettings()
         self._listeners: list[Callable[[Any], Any]] = []
         self._device_state: DeviceState | None = None
@@ -191,7 +193,10 @@ class GatewayService:
         return {"job_id": job.job_id if job else None}
 
     async def _cmd_jog(self, request: api.Jog) -> dict:
-        await self.jogger.jog(request.femur_deg, request.tibia_deg, request.limits, self.jog_patient)
+        patient = self.jog_patient
+        if request.patient_height_m is not None and request.patient_weight_kg is not None:
+            patient = dataclasses.replace(patient, height_m=request.patient_height_m, weight_kg=request.patient_weight_kg)
+        await self.jogger.jog(request.femur_deg, request.tibia_deg, request.limits, patient)
         return {"detail": self.jogger.snapshot()}
 
     async def _cmd_jog_keepalive(self, request: api.JogKeepalive) -> dict:

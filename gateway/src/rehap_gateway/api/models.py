@@ -403,6 +403,10 @@ class Jog(_Command):
     femur_deg: float | None = Field(default=None, allow_inf_nan=False)
     tibia_deg: float | None = Field(default=None, allow_inf_nan=False)
     limits: Limits | None = None  # the patient's; the gateway's defaults if None
+    #: the patient's, for the controller's leg model when the jog starts
+    #: (ignored during a jog); None: the gateway's capture-mode settings
+    patient_height_m: float | None = Field(default=None, gt=0.5, lt=2.5)
+    patient_weight_kg: float | None = Field(default=None, gt=10.0, lt=300.0)
 
 
 class JogKeepalive(_Command):

@@ -93,7 +93,8 @@ def jog(device_id: str, body: JogIn, request: Request, who: Principal = Depends(
     if body.femur_deg is None and body.tibia_deg is None:
         raise ApiError(422, "a jog needs femur_deg, tibia_deg or both")
     patient = get_patient(db, body.patient_id)
-    command = Jog(femur_deg=body.femur_deg, tibia_deg=body.tibia_deg, limits=patient_limits(patient))
+    command = Jog(femur_deg=body.femur_deg, tibia_deg=body.tibia_deg, limits=patient_limits(patient),
+                  patient_height_m=patient.height_m, patient_weight_kg=patient.weight_kg)
     reply = send(request, db, who, device_id, command, patient_id=patient.id,
                  femur_deg=body.femur_deg, tibia_deg=body.tibia_deg)
     return {"device_id": device_id, "status": reply.status, "keepalive_ms": KEEPALIVE_MS}
