@@ -317,9 +317,9 @@ def test_capture_mode_jogs_the_simulated_device_and_records_a_line(page, console
     assert line.startswith("t") and "a" in line and "b" in line, text
     page.wait_for_selector("#editor-status:has-text('no errors')")
     device = console.device()
-    if not moved or device["state"] == "fault":
-        pytest.xfail(f"the gateway accepted every jog but its reference did not move or the device faulted "
-                     f"({device['state']}, {device['fault']}) with its default jog controller")
+    assert moved and device["state"] != "fault", (
+        f"the gateway accepted every jog but its reference did not move or the device faulted "
+        f"({device['state']}, {device['fault']})")
     stopped = page.evaluate(reference)
     time.sleep(0.6)
     assert abs(page.evaluate(reference) - stopped) < 0.05, "the reference kept moving after the slider was let go"

@@ -19,8 +19,8 @@ from rehap_gateway.protocol import DeviceState
 
 REHAP_STALLS = pytest.mark.xfail(
     strict=False,
-    reason="the rehap controller is being re-tuned in device/: with the device at 01f6b9a and 04ce907 it latches a stall "
-           "fault on this routine's slow 1-degree moves (it completed with the device at b61a8c1)",
+    reason="issue 4, open: on this routine's slow 1-degree moves the 'rehap' controller's knee creep bursts "
+           "still trip the stall monitor on the simulated 75 kg leg (bench/tracking shows the same misses)",
 )
 
 
