@@ -12,21 +12,20 @@ that bench/console can use it):
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import shutil
 import threading
 from pathlib import Path
 from typing import Any
 
+from support.modules import load_module
+
 ROOT = Path(__file__).resolve().parents[2]
 SCREENSHOTS = ROOT / "var" / "screenshots"
 BUNDLE = ROOT / "webapp/src/rehap_webapp/static/console/console.js"
 SIZES = {"desktop": (1280, 800), "tablet-landscape": (1280, 800), "tablet-portrait": (800, 1280)}
 
-_spec = importlib.util.spec_from_file_location("webapp_fixtures", ROOT / "tests/webapp/conftest.py")
-webapp_fixtures = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(webapp_fixtures)
+webapp_fixtures = load_module("webapp_fixtures", ROOT / "tests/webapp/conftest.py")
 PASSWORDS, PATIENT = webapp_fixtures.PASSWORDS, webapp_fixtures.PATIENT
 wait_for, free_port = webapp_fixtures.wait_for, webapp_fixtures.free_port
 

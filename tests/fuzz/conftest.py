@@ -15,7 +15,6 @@ directories in one run, ``conftest`` is whichever pytest loaded last):
 
 from __future__ import annotations
 
-import importlib.util
 import secrets
 import socket
 import sys
@@ -27,15 +26,12 @@ from typing import Any, Iterator
 import pytest
 import requests
 
+from support.modules import load_module
+
 
 def _load(name: str, path: str) -> Any:
     """A file of tests/ as module ``name``, loaded once."""
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).parents[1] / path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
+    return load_module(name, Path(__file__).parents[1] / path)
 
 
 sys.modules.setdefault("fuzz_test_fixtures", sys.modules[__name__])

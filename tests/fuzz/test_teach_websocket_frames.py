@@ -7,9 +7,7 @@ dropped by the proxy (viser would drop that client); the socket goes on."""
 
 from __future__ import annotations
 
-import importlib.util
 import inspect
-import sys
 from concurrent.futures import CancelledError
 from contextlib import suppress
 from pathlib import Path
@@ -21,13 +19,9 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from rehap_webapp.teach.proxy import MAX_CLIENT_FRAME
 
 from fuzz_test_fixtures import PATIENT, fixtures
+from support.modules import load_module
 
-_name = "teach_test_fixtures"
-if _name not in sys.modules:
-    _spec = importlib.util.spec_from_file_location(_name, Path(__file__).parents[1] / "teach" / "conftest.py")
-    sys.modules[_name] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules[_name])
-teach_helpers = sys.modules[_name]
+teach_helpers = load_module("teach_test_fixtures", Path(__file__).parents[1] / "teach" / "conftest.py")
 ORIGIN = {"origin": "https://testserver"}
 
 

@@ -4,16 +4,11 @@ the webapp's ``web`` and the real ``served`` uvicorn app), loaded as
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
-_name = "fuzz_test_fixtures"
-if _name not in sys.modules:
-    _spec = importlib.util.spec_from_file_location(_name, Path(__file__).parents[1] / "fuzz" / "conftest.py")
-    sys.modules[_name] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules[_name])
-_shared = sys.modules[_name]
+from support.modules import load_module
+
+_shared = load_module("fuzz_test_fixtures", Path(__file__).parents[1] / "fuzz" / "conftest.py")
 
 cheap_argon2 = _shared.cheap_argon2
 cheap_dummy_hash = _shared.cheap_dummy_hash

@@ -5,17 +5,16 @@ are re-exported here for tests that load this file by its path (tests/fuzz)."""
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 from typing import Any, Iterator
 
 import pytest
 
-if "teach_harness" not in sys.modules:  # also when this file is loaded by path, with tests/teach not on sys.path
-    _spec = importlib.util.spec_from_file_location("teach_harness", Path(__file__).with_name("teach_harness.py"))
-    sys.modules["teach_harness"] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules["teach_harness"])
+from support.modules import load_module
+
+# also when this file is loaded by path, with tests/teach not on sys.path
+load_module("teach_harness", Path(__file__).with_name("teach_harness.py"))
 
 from teach_harness import (  # noqa: E402, F401  (cheap_argon2: an autouse fixture; the rest re-exported)
     PASSWORDS, PATIENT, camera_message, cheap_argon2, client_message, free_port, make_web, server_messages,

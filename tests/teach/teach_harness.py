@@ -6,18 +6,15 @@ zstd-compressed msgpack windows server -> client)."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 from typing import Any
 
 import msgspec
 import zstandard
 
-_spec = importlib.util.spec_from_file_location("webapp_test_fixtures", Path(__file__).parents[1] / "webapp" / "conftest.py")
-webapp_fixtures = importlib.util.module_from_spec(_spec)
-sys.modules["webapp_test_fixtures"] = webapp_fixtures
-_spec.loader.exec_module(webapp_fixtures)
+from support.modules import load_module
+
+webapp_fixtures = load_module("webapp_test_fixtures", Path(__file__).parents[1] / "webapp" / "conftest.py")
 
 PATIENT = webapp_fixtures.PATIENT  # femur 0..60, tibia 0..90, 10 deg/s each; 1.70 m
 make_web = webapp_fixtures.make_web
