@@ -105,3 +105,19 @@ def test_what_retention_already_pruned_is_reported_as_a_gap_not_hidden(tmp_path)
         assert got.seqs() == list(range(first_kept, last + 1))
     finally:
         rig.close()
+
+
+def test_a_silent_live_stream_is_caught_up_from_history(rig: Rig) -> None:
+    """Records the gateway recorded but whose publications never arrived, with no later record to
+    show the hole (the stream fell silent while the gateway stayed present): follow() asks history."""
+    client = GatewayClient(rig.client_session(), DEVICE)
+    got = Collector()
+    follower = client.follow(got, silence_s=0.5)
+    wait_subscribed(rig)
+    rig.emit(make_state(1))
+    assert wait_for(lambda: got.seqs() == [1])
+    for i in range(2, 6):
+        rig.loop.call(rig.recorder.record, make_state(i))  # recorded, never put on Zenoh
+    assert wait_for(lambda: got.seqs() == [1, 2, 3, 4, 5], timeout_s=15.0)
+    follower.close()
+    assert follower.silences >= 1 and follower.gaps == [] and got.live == [True, False, False, False, False]

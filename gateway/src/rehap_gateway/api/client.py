@@ -12,16 +12,17 @@ Callbacks run on Zenoh's threads: keep them short (hand work to a queue or
 subscribes to state, event and job, backfills what came before from the
 ``history`` queryable, puts everything in ``seq`` order and refills any
 hole the live stream leaves (state is sent with congestion drop; topics may
-arrive slightly out of order) from history again. What can no longer be
-fetched (pruned by retention) is reported through ``on_gap``, never
-silently skipped.
+arrive slightly out of order) from history again, and asks history when
+the live stream falls silent (a hole no later record reveals). What can no
+longer be fetched (pruned by retention) is reported through ``on_gap``,
+never silently skipped.
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
 import logging
-import queue
 import threading
 import time
 from dataclasses import dataclass
@@ -77,7 +78,7 @@ def _parser(parse: Callable[[bytes], Any], callback: Callable[[Any], None]) -> C
     def on_sample(sample: zenoh.Sample) -> None:
         try:
             message = parse(sample.payload.to_bytes())
-        except ValidationError as error:
+        except ValueError as error:  # pydantic's ValidationError and json's JSONDecodeError are ValueErrors
             log.warning("skipped a payload on %s that does not parse: %s", sample.key_expr, error)
             return
         try:
@@ -230,14 +231,27 @@ class GatewayClient:
         on_gap: Callable[[int, int], None] | None = None,
         gap_timeout_s: float = 0.25,
         first_message_timeout_s: float = 5.0,
+        silence_s: float = 2.0,
+        parse: Callable[[bytes], Any] = parse_record,
+        from_history: Callable[[Any], Any] | None = None,
+        tap: Callable[[Any], None] | None = None,
     ) -> "Follower":
-        """Gap-free, seq-ordered feed: ``callback(record, live)``.
+        """Gap-free, seq-ordered feed: ``callback(record, live)``, on the follower's thread.
 
         Backfill: ``after_seq`` (records after it), or ``from_job_start``
         (from the first record of the job the first live message belongs
-        to), or neither (live only, from the first message seen)."""
+        to), or neither (live only, from the first message seen). A stream
+        silent for ``silence_s`` is asked of history after the last record
+        delivered, and again every ``silence_s`` while it stays silent.
+
+        ``parse`` turns a live payload into a record (anything with ``seq``
+        and ``job_id``; a ValueError skips the payload), ``from_history``
+        turns a history record (a model of ``models.py``) into the same
+        kind; ``tap(record)`` sees each live record as it arrives, unordered,
+        on Zenoh's thread (one subscription for a live view and the feed)."""
         follower = Follower(self, callback, after_seq=after_seq, from_job_start=from_job_start, on_gap=on_gap,
-                            gap_timeout_s=gap_timeout_s, first_message_timeout_s=first_message_timeout_s)
+                            gap_timeout_s=gap_timeout_s, first_message_timeout_s=first_message_timeout_s,
+                            silence_s=silence_s, parse=parse, from_history=from_history, tap=tap)
         self._closeables.append(follower)
         follower.start()
         return follower
@@ -250,11 +264,19 @@ class _Pending:
 
 
 class Follower:
-    """See :meth:`GatewayClient.follow`. One worker thread; close() stops it."""
+    """See :meth:`GatewayClient.follow`. One worker thread; close() stops it.
+
+    Zenoh's callback threads only parse and append to a deque; the worker
+    wakes every ``POLL_S`` and orders what arrived, so the cost of a record
+    is one parse and one append, not a thread hand-off each."""
+
+    POLL_S = 0.1
 
     def __init__(self, client: GatewayClient, callback: Callable[[Any, bool], None], *, after_seq: int | None,
                  from_job_start: bool, on_gap: Callable[[int, int], None] | None, gap_timeout_s: float,
-                 first_message_timeout_s: float) -> None:
+                 first_message_timeout_s: float, silence_s: float = 2.0,
+                 parse: Callable[[bytes], Any] = parse_record, from_history: Callable[[Any], Any] | None = None,
+                 tap: Callable[[Any], None] | None = None) -> None:
         self.client = client
         self.callback = callback
         self.after_seq = after_seq
@@ -262,19 +284,24 @@ class Follower:
         self.on_gap = on_gap
         self.gap_timeout_s = gap_timeout_s
         self.first_message_timeout_s = first_message_timeout_s
+        self.silence_s = silence_s
+        self.parse = parse
+        self.from_history = from_history
+        self.tap = tap
         self.next_seq: int | None = None
         self.delivered = 0
         self.backfilled = 0
         self.refilled = 0
+        self.silences = 0  # times the live stream was silent for silence_s and history was asked
         self.gaps: list[tuple[int, int]] = []
-        self._inbox: queue.Queue[Any] = queue.Queue()
+        self._arrived: collections.deque[Any] = collections.deque()  # append/popleft are thread-safe
         self._stop = threading.Event()
         self._subscription: Subscription | None = None
         self._thread = threading.Thread(target=self._run, name=f"rehap-follow-{client.device_id}", daemon=True)
 
     def start(self) -> None:
         keys = self.client.keys
-        on_sample = _parser(parse_record, self._inbox.put)
+        on_sample = _parser(self.parse, self._arrive)
         self._subscription = Subscription(
             [self.client.session.declare_subscriber(k, on_sample) for k in (keys.state, keys.event, keys.job)]
         )
@@ -286,6 +313,20 @@ class Follower:
             self._subscription.close()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=5.0)
+
+    def _arrive(self, record: Any) -> None:
+        """On Zenoh's thread."""
+        self._arrived.append(record)
+        if self.tap is not None:
+            self.tap(record)
+
+    def _take(self) -> list[Any]:
+        taken = []
+        while True:
+            try:
+                taken.append(self._arrived.popleft())
+            except IndexError:
+                return taken
 
     # ------------------------------------------------------------------ worker
 
@@ -308,7 +349,7 @@ class Follower:
                     continue
                 if self.next_seq is not None and record.seq > self.next_seq:
                     self._gap(self.next_seq, record.seq - 1)
-                self._deliver(record, False)
+                self._deliver(record if self.from_history is None else self.from_history(record), False)
                 count += 1
         except RuntimeError as error:
             log.warning("history for %s: %s", self.client.device_id, error)
@@ -323,11 +364,16 @@ class Follower:
         pending: dict[int, _Pending] = {}
         first = None
         deadline = time.monotonic() + self.first_message_timeout_s
-        while first is None and not self._stop.is_set() and time.monotonic() < deadline:
-            try:
-                first = self._inbox.get(timeout=0.1)
-            except queue.Empty:
-                pass
+        while not self._stop.is_set():
+            arrived = self._take()
+            if arrived:
+                first, now = arrived[0], time.monotonic()
+                for record in arrived[1:]:
+                    pending.setdefault(record.seq, _Pending(record, now))
+                break
+            if time.monotonic() >= deadline:
+                break
+            self._stop.wait(self.POLL_S)
         if self._stop.is_set():
             return
         if first is None and self.after_seq is not None:
@@ -336,7 +382,7 @@ class Follower:
             self.next_seq = self.after_seq + 1
             self.backfilled += self._fetch(self.after_seq, None)
         if first is not None:
-            pending[first.seq] = _Pending(first, time.monotonic())
+            pending.setdefault(first.seq, _Pending(first, time.monotonic()))
             start_after: int | None = None
             if self.after_seq is not None:
                 start_after = self.after_seq
@@ -348,15 +394,14 @@ class Follower:
                 if self.next_seq is not None and self.next_seq < first.seq:
                     self._gap(self.next_seq, first.seq - 1)
             self.next_seq = first.seq if self.next_seq is None or self.next_seq < first.seq else self.next_seq
-        while not self._stop.is_set():
-            try:
-                record = self._inbox.get(timeout=self.gap_timeout_s / 2)
-                pending.setdefault(record.seq, _Pending(record, time.monotonic()))
-                while True:  # drain what is already there before ordering
-                    record = self._inbox.get_nowait()
-                    pending.setdefault(record.seq, _Pending(record, time.monotonic()))
-            except queue.Empty:
-                pass
+        heard = time.monotonic()  # the last time anything arrived, or history was asked
+        while not self._stop.wait(self.POLL_S):
+            arrived = self._take()
+            now = time.monotonic()
+            if arrived:
+                heard = now
+            for record in arrived:
+                pending.setdefault(record.seq, _Pending(record, now))
             if self.next_seq is None and pending:
                 self.next_seq = min(pending)
             if self.next_seq is None:
@@ -367,11 +412,17 @@ class Follower:
                 self._deliver(pending.pop(self.next_seq).record, True)
             if pending:
                 oldest = min(pending)
-                if time.monotonic() - pending[oldest].arrived >= self.gap_timeout_s:
+                if now - pending[oldest].arrived >= self.gap_timeout_s:
                     self.refilled += self._fetch(self.next_seq - 1, oldest - 1)
                     if self.next_seq < oldest:
                         self._gap(self.next_seq, oldest - 1)
                         self.next_seq = oldest
+            elif now - heard >= self.silence_s:
+                # Silent while the gateway is present: its publications may have stopped reaching
+                # us (no later record will ever show the hole), so ask what it recorded since.
+                heard = now
+                self.silences += 1
+                self.refilled += self._fetch(self.next_seq - 1, None)
 
     def _job_start(self, job_id: str) -> int | None:
         reply = self.client.history(HistoryQuery(job_id=job_id, limit=1))
