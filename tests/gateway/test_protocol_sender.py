@@ -339,6 +339,30 @@ def test_a_heartbeat_goes_out_after_100_ms_of_silence_with_a_sync_byte():
     assert sender.unacknowledged() == []  # heartbeats are the sender's own business
 
 
+def test_a_heartbeat_alone_in_flight_is_resent_at_the_next_heartbeat_time_not_at_its_timeout():
+    sender = opened(first_seq=0, now_ms=0)
+    sender.submit(segment(1), 0)
+    sender.on_device_frame(sender.next_seq, ACK, 5)  # a 5 ms round trip: the RTO drops to its 25 ms floor
+    sender.poll(HEARTBEAT_PERIOD_MS)
+    written(sender)
+    rto, timeouts = sender.rto_ms, sender.counters.timeouts
+    assert rto == RETRANSMIT_MIN_MS
+    # No wake-up at the heartbeat's RTO: the next one is due at 200 ms anyway.
+    assert sender.next_deadline_ms() == 2 * HEARTBEAT_PERIOD_MS
+    sender.poll(HEARTBEAT_PERIOD_MS + rto)
+    assert sender.data_to_send() == b"" and sender.counters.timeouts == timeouts  # nor if polled then
+    # Lost: at 200 ms it goes again (the device still hears the host every 100 ms).
+    sender.poll(2 * HEARTBEAT_PERIOD_MS)
+    frames, synced = written(sender)
+    assert synced and [type(m) for _, m in frames] == [HostHeartbeat] and sender.counters.timeouts == timeouts + 1
+    # A command joining it in flight brings back the RTO deadline.
+    sender.on_device_frame(sender.next_seq, ACK, 2 * HEARTBEAT_PERIOD_MS + 1)
+    sender.poll(3 * HEARTBEAT_PERIOD_MS + 1)
+    written(sender)
+    sender.submit(segment(1), 3 * HEARTBEAT_PERIOD_MS + 2)
+    assert sender.next_deadline_ms() == 3 * HEARTBEAT_PERIOD_MS + 1 + sender.rto_ms
+
+
 def test_no_heartbeat_while_the_session_opens_or_commands_flow():
     sender = HostSender()
     sender.start_session(0, first_seq=0)

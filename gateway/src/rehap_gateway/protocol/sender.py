@@ -28,6 +28,8 @@ fit the window yet, and the host heartbeat.
   value. A ``nak`` naming the oldest unacknowledged frame resends them all
   at once.
 - **Heartbeat.** When nothing was written for 100 ms, a ``host_heartbeat``.
+  With only heartbeats in flight, :meth:`next_deadline_ms` is the next
+  heartbeat's time, not the RTO: a lost heartbeat is resent then.
 - A ``0x7E`` goes before the first frame of a session, before every resend
   and after any pause of 100 ms, so the device's decoder is in step.
 
@@ -267,7 +269,8 @@ class HostSender:
 
     def poll(self, now_ms: int) -> None:
         """Resends on timeout and sends a heartbeat when one is due."""
-        if self._in_flight and now_ms - self._timer_start_ms >= self._rto_ms:
+        resend_at = self._resend_at_ms()
+        if resend_at is not None and now_ms >= resend_at:
             self.counters.timeouts += 1
             self._rto_ms = RETRANSMIT_MAX_MS if self._rto_ms >= RETRANSMIT_MAX_MS // 2 else self._rto_ms * 2
             self._resend_all(now_ms)
@@ -279,14 +282,11 @@ class HostSender:
 
     def next_deadline_ms(self) -> int | None:
         """When :meth:`poll` has something to do next, or None (no session)."""
-        deadlines = []
-        if self._in_flight:
-            deadlines.append(self._timer_start_ms + self._rto_ms)
-        # A heartbeat cannot go out while commands wait for the window; the
-        # RTO deadline covers that case (no busy wait on a past deadline).
-        if self.is_open and self._send_heartbeats and self._last_write_ms is not None and not self._pending and not self.window_full:
-            deadlines.append(self._last_write_ms + HEARTBEAT_PERIOD_MS)
-        return min(deadlines) if deadlines else None
+        heartbeat_at = self._heartbeat_at_ms()
+        resend_at = self._resend_at_ms()
+        if resend_at is None or heartbeat_at is None:
+            return heartbeat_at if resend_at is None else resend_at
+        return min(resend_at, heartbeat_at)
 
     # ------------------------------------------------------------ inside
 
@@ -303,6 +303,26 @@ class HostSender:
         for ticket, message, _ in pending:
             if not isinstance(message, HostHeartbeat):
                 yield ticket, message
+
+    def _heartbeat_at_ms(self) -> int | None:
+        # A heartbeat cannot go out while commands wait for the window; the
+        # RTO deadline covers that case (no busy wait on a past deadline).
+        if self.is_open and self._send_heartbeats and self._last_write_ms is not None and not self._pending and not self.window_full:
+            return self._last_write_ms + HEARTBEAT_PERIOD_MS
+        return None
+
+    def _resend_at_ms(self) -> int | None:
+        """When what is in flight goes again if not acknowledged. Only
+        heartbeats in flight: at the next heartbeat's time rather than the
+        RTO, which keeps the device hearing the host every 100 ms as before
+        without a wake-up at every heartbeat's RTO that its ack (nearly
+        always) has made moot."""
+        if not self._in_flight:
+            return None
+        at = self._timer_start_ms + self._rto_ms
+        if self._send_heartbeats and all(type(item.message) is HostHeartbeat for item in self._in_flight):
+            at = max(at, self._timer_start_ms + HEARTBEAT_PERIOD_MS)
+        return at
 
     def _heartbeat_due(self, now_ms: int) -> bool:
         return (
