@@ -44,6 +44,37 @@ def test_bytes_flow_through_a_pyserial_url_and_close_is_reported_once():
     run_async(main(), 5)
 
 
+def test_a_write_after_pyserial_closed_a_socket_port_under_it_reports_the_loss_instead_of_raising():
+    """A reconnect racing a stop: pyserial's ``socket://`` handle is None
+    once closed, and its write raised TypeError or AttributeError out of the
+    connection."""
+    import socket
+
+    async def main():
+        server = socket.socket()
+        server.bind(("127.0.0.1", 0))
+        server.listen(1)
+        closed = []
+        transport = await SerialTransport.open(f"socket://127.0.0.1:{server.getsockname()[1]}", lambda _: None,
+                                               closed.append)
+        peer, _ = server.accept()
+        try:
+            # pyserial's close, caught half way by the write (it checked
+            # is_open first): the handle is gone, the port still says open.
+            sock, transport._port._socket = transport._port._socket, None
+            sock.close()
+            transport.write(b"\x7e\x06\x00\x01")
+            await asyncio.sleep(0.05)
+            assert closed and closed[0].startswith("write failed"), closed
+            assert not transport.is_open
+        finally:
+            transport.close()
+            peer.close()
+            server.close()
+
+    run_async(main(), 5)
+
+
 class _FakeTransport:
     def __init__(self):
         self.written = bytearray()

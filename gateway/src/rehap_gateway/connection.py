@@ -298,6 +298,11 @@ class ConnectionManager:
                 async with asyncio.timeout(IDENTIFY_RETRY_S):
                     return await asyncio.shield(self._identified)
             except (TimeoutError, asyncio.TimeoutError):
+                if self._identified.done():
+                    # It came in the same loop turn as the timeout (a loaded
+                    # host): opening afresh now would leave the session
+                    # opening under an identified device.
+                    return self._identified.result()
                 if self._clock() >= deadline:
                     raise
                 link.start_session()

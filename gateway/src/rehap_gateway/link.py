@@ -140,7 +140,9 @@ class SerialTransport:
         try:
             self._port.write(data)
             self.bytes_written += len(data)
-        except (serial.SerialException, OSError, ValueError) as exc:
+        except (serial.SerialException, OSError, ValueError, TypeError, AttributeError) as exc:
+            # TypeError/AttributeError: pyserial's socket:// handle is None
+            # once closed under us (a reconnect racing a stop).
             self._report_closed(f"write failed: {exc}")
             self.close()
 
