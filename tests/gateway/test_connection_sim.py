@@ -15,10 +15,11 @@ import sys
 import textwrap
 import time
 
-from conftest import REPO, gateway, run_async, start_running, until
+from conftest import REPO, gateway, progress_of, run_async, start_job, start_running, until
 
 from rehap_gateway.api import models as api
 from rehap_gateway.link import open_port
+from rehap_gateway.service import GatewayService
 from rehap_gateway.protocol import PROTOCOL_HASH, DeviceState, FrameDecoder, StateReport, decode_frame
 
 MEASURED: dict[str, float] = {}  # figures for the report (printed with -s)
@@ -38,6 +39,32 @@ def test_identify_checks_the_protocol_and_remembers_the_boot(sim):
             assert any(isinstance(m, api.ConnectionEvent) and m.status == "connected" for m in service.seen)
 
     run_async(main(), 10)
+
+
+def test_the_gateway_sets_the_report_rate_it_was_given_and_refuses_one_outside_50_to_100_hz(sim):
+    async def main():
+        async with gateway(sim.url, report_rate_hz=50) as service:
+            await asyncio.sleep(0.3)  # the rate change is a command: let it land
+            stamps = []
+            service.control.on_report(lambda report: stamps.append(report.device_time_us))
+            await asyncio.sleep(1.0)
+            periods = {round((b - a) / 1000) for a, b in zip(stamps, stamps[1:])}
+            assert periods == {20}, periods  # every 20 ms of device time: 50 Hz
+            # and a routine runs to its end at that rate (credits, progress)
+            reply = await service.command(start_job(controller="paper"))
+            assert reply.accepted, reply
+            job = service.runner.job
+            await service.runner.wait_final(job, 10)
+            assert job.state.value == "completed" and progress_of(service, job.job_id)[-1] == 1.0
+        for bad in (49, 101, 0):
+            try:
+                GatewayService(sim.url, report_rate_hz=bad)
+            except ValueError as error:
+                assert "outside 50..100 Hz" in str(error)
+            else:
+                raise AssertionError(f"{bad} Hz accepted")
+
+    run_async(main(), 20)
 
 
 def test_sim_killed_mid_run_interrupts_the_job_and_reconnect_does_not_restart_motion(sim):

@@ -27,6 +27,7 @@ from typing import Any, TextIO
 
 from .api.keys import validate_device_id
 from .api.zenoh_config import ZenohConfigError, add_zenoh_arguments, build_config, settings_from_args
+from .connection import REPORT_RATE_HZ, REPORT_RATE_RANGE_HZ
 
 __all__ = ["default_db_path", "main", "register", "register_gateway", "register_monitor"]
 
@@ -41,6 +42,17 @@ def _device_id(text: str) -> str:
         return validate_device_id(text)
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error)) from error
+
+
+def _report_rate(text: str) -> int:
+    low, high = REPORT_RATE_RANGE_HZ
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number of reports per second: {text!r}") from None
+    if not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"{value} Hz is outside {low}..{high} Hz")
+    return value
 
 
 def register(commands: Any) -> None:
@@ -61,6 +73,9 @@ def register_gateway(commands: Any) -> None:
     gateway.add_argument("--db", metavar="PATH", help="the recording (SQLite); default $XDG_STATE_HOME/rehap/gateway-ID.sqlite3")
     gateway.add_argument("--keep-records", type=int, default=5_000_000, metavar="N", help="retention: newest N records (default 5e6)")
     gateway.add_argument("--keep-days", type=float, default=14.0, metavar="D", help="retention: at most D days (default 14)")
+    gateway.add_argument("--report-hz", type=_report_rate, default=REPORT_RATE_HZ, metavar="HZ",
+                         help=f"the device's state report rate, {REPORT_RATE_RANGE_HZ[0]}..{REPORT_RATE_RANGE_HZ[1]}"
+                              f" (default {REPORT_RATE_HZ}; what rehap/ID/state carries)")
     add_zenoh_arguments(gateway, default_mode="router")
     gateway.set_defaults(run=run_gateway)
 
@@ -137,10 +152,7 @@ async def _gateway(args: argparse.Namespace, settings: Any) -> int:
 
 
 def _make_service(cls: Any, args: argparse.Namespace) -> Any:
-    try:
-        return cls(args.serial, device_id=args.device_id)
-    except TypeError:
-        return cls(url=args.serial, device_id=args.device_id)
+    return cls(args.serial, device_id=args.device_id, report_rate_hz=args.report_hz)
 
 
 async def _maybe_await(fn: Any) -> None:

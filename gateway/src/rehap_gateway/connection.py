@@ -67,6 +67,8 @@ HOST_STALL_MS = 250  # a loop gap this long means our heartbeats may have stoppe
 IDENTIFY_TIMEOUT_S = 3.0
 IDENTIFY_RETRY_S = 0.25  # a new session if no answer by then (a 1 %-noisy line loses ~half of them)
 REPORT_RATE_HZ = 100
+# DESIGN §6: state reports at 50-100 Hz; lower saves a host with many devices.
+REPORT_RATE_RANGE_HZ = (50, 100)
 
 
 class ConnectionState(StrEnum):
@@ -127,8 +129,12 @@ class ConnectionManager:
     def __init__(self, url: str, *, baudrate: int = DEFAULT_BAUDRATE,
                  backoff_initial_s: float = 0.05, backoff_max_s: float = 2.0,
                  identify_timeout_s: float = IDENTIFY_TIMEOUT_S, device_silence_ms: int = DEVICE_SILENCE_MS,
-                 clock: Callable[[], int] = monotonic_ms) -> None:
+                 report_rate_hz: int = REPORT_RATE_HZ, clock: Callable[[], int] = monotonic_ms) -> None:
+        low, high = REPORT_RATE_RANGE_HZ
+        if not low <= report_rate_hz <= high:
+            raise ValueError(f"report rate {report_rate_hz} Hz is outside {low}..{high} Hz")
         self.url = url
+        self.report_rate_hz = report_rate_hz
         self.baudrate = baudrate
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
@@ -280,8 +286,8 @@ class ConnectionManager:
         self.last_error = ""
         log.info("connected to %s: %s, boot id 0x%08x%s", self.url, identity.firmware_version, identity.boot_id,
                  " (new boot)" if new_boot else "")
-        # Another host may have changed the rate; ours is the default's.
-        link.submit(SetReportRate(report_rate_hz=REPORT_RATE_HZ))
+        # Another host may have changed the rate: set ours.
+        link.submit(SetReportRate(report_rate_hz=self.report_rate_hz))
         self._notify("on_connected", identity, new_boot)
         self._off_loop_ok = self.state is ConnectionState.CONNECTED and not self._session_lost.is_set()
         await self._supervise(link)

@@ -3,7 +3,7 @@
 Every device's keys live under ``rehap/<device_id>/``:
 
 ============================  ===========================================
-``rehap/<id>/state``          publication: every state report (100 Hz)
+``rehap/<id>/state``          publication: every state report (100 Hz, or --report-hz)
 ``rehap/<id>/event``          publication: faults, state changes, job transitions, ...
 ``rehap/<id>/job``            publication: job progress
 ``rehap/<id>/cmd``            queryable: a Command in, a CommandReply out

@@ -106,7 +106,7 @@ class _Model(BaseModel):
 
 
 # --------------------------------------------------------------------------
-# state: every device report, at the report rate (100 Hz)
+# state: every device report, at the report rate (100 Hz unless --report-hz)
 
 
 class LinkState(_Model):
