@@ -50,7 +50,6 @@ from proc_stats import ProcSampler  # noqa: E402
 from profile_summary import summarize  # noqa: E402
 
 PASSWORD_ENV = "REHAP_ZENOH_PASSWORD"  # rehap_gateway.api.zenoh_config's (not imported: that imports zenoh)
-REPORT_PERIOD_US = 10_000  # the device's state reports, 100 Hz (device/PROTOCOL.md, report_rate_hz)
 START_TRIES = 10
 WARMUP_S = 3.0  # after the runs start, before the window: every run is past its start
 # A long routine of small slow cycles, 1 h. On today's device build the paper controller follows it
@@ -303,11 +302,12 @@ class Loss:
     webapp_records: int
     missing_in_webapp: int
     extra_in_webapp: int
-    serial_lost_reports: int  # state reports the gateway never got (holes in the device's 10 ms clock)
+    serial_lost_reports: int  # state reports the gateway never got (holes in the device's report clock)
     gaps_declared: int
 
 
-def telemetry_loss(workdir: Path, web_db: Path, out: Outcome) -> list[Loss]:
+def telemetry_loss(workdir: Path, web_db: Path, out: Outcome, report_hz: int) -> list[Loss]:
+    period_us = 1_000_000 / report_hz
     losses = []
     with read_only(web_db) as web:
         for b in (b for b in out.browsers if b.run_id):
@@ -319,7 +319,7 @@ def telemetry_loss(workdir: Path, web_db: Path, out: Outcome) -> list[Loss]:
                                   (run["job_id"],)).fetchall()
             recorded = {seq for seq, _, _ in rows}
             clock = [json.loads(payload)["device_time_us"] for _, topic, payload in rows if topic == "state"]
-            lost = sum(max(0, round((later - earlier) / REPORT_PERIOD_US) - 1) for earlier, later in zip(clock, clock[1:]))
+            lost = sum(max(0, round((later - earlier) / period_us) - 1) for earlier, later in zip(clock, clock[1:]))
             losses.append(Loss(b.device, run["state"], len(recorded), len(stored), len(recorded - stored),
                                len(stored - recorded), lost, len(gaps)))
     return losses
@@ -332,7 +332,7 @@ def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, l
     window = out.ended - out.started
     print(f"\nScale benchmark: {args.devices} devices + gateways, 1 webapp, 1 Zenoh router "
           f"({'plain' if args.plain_router else 'deploy/zenoh/router.json5: user/password + access control'}; "
-          f"gateways in {args.gateway_mode} mode), "
+          f"gateways in {args.gateway_mode} mode, state reports at {args.report_hz} Hz), "
           f"{len(out.browsers)} browsers (WebSocket at {args.hz:g} Hz + REST); window {window:.1f} s; "
           f"{os.cpu_count()} cores")
     print("\n".join(sampler.table()))
@@ -392,6 +392,8 @@ def main() -> int:
     parser.add_argument("--gateway-mode", choices=("client", "peer"), default="client",
                         help="the gateways' Zenoh mode: client (docker-compose.yml, default) or peer (gateway/README.md's "
                              "second gateway on a host)")
+    parser.add_argument("--report-hz", type=int, default=100,
+                        help="each gateway's --report-hz: the devices' state report rate, 50..100 (default 100)")
     parser.add_argument("--py-spy", metavar="PATH", help="profile the webapp and a gateway over the window "
                                                          "with this py-spy binary (not a project dependency)")
     parser.add_argument("--workdir", help="databases and logs (default: a new temporary directory, kept)")
@@ -420,7 +422,8 @@ def main() -> int:
         sims = [start_sim(procs, f"sim-{d}", sim) for d in devices]
         for device, child in zip(devices, sims):
             auth = [] if args.plain_router else ["--zenoh-user", f"gateway-{device}"]
-            start_gateway(procs, device, sim_address(child), ["--zenoh-mode", args.gateway_mode, "--connect", endpoint, *auth],
+            start_gateway(procs, device, sim_address(child), ["--zenoh-mode", args.gateway_mode, "--connect", endpoint, *auth,
+                                                                 "--report-hz", str(args.report_hz)],
                           env={PASSWORD_ENV: zenoh_users[f"gateway-{device}"]})
         auth = [] if args.plain_router else ["--zenoh-user", "webapp"]
         url = webapp_url(start_webapp(procs, f"sqlite:///{web_db}", ["--connect", endpoint, *auth],
@@ -430,7 +433,7 @@ def main() -> int:
         out = asyncio.run(drive(url, args, browsers, procs, sampler))
         procs.stop(("webapp",))  # first: its recorder's last batch is written on the way out
         procs.stop(("gateway",))
-    print_report(args, out, sampler, telemetry_loss(workdir, web_db, out))
+    print_report(args, out, sampler, telemetry_loss(workdir, web_db, out, args.report_hz))
     return 0
 
 
