@@ -1,10 +1,16 @@
 // rehap-sim's console mode; see realtime.hpp.
 //
-// One loop, one thread: every millisecond of wall time (or sooner, when a
-// byte arrives) the machine is advanced to the wall clock — in lockstep with
-// the device's own task releases, so its schedule is exact whatever the
-// host machine's jitter — and the bytes are pumped between the serial line
-// and the pseudo-terminal or the TCP client.
+// One loop, one thread. It sleeps until the next moment something can
+// happen: a byte from the host (poll wakes), the device's next comm task
+// release (the only place the firmware writes to the serial line, so the
+// only time output can appear), a scheduled fault, the end of --duration or
+// a stop signal. On waking the machine is advanced to the wall clock — in
+// lockstep with the device's own task releases, so its schedule is exact
+// whatever the host machine's jitter — and the bytes are pumped between the
+// serial line and the pseudo-terminal or the TCP client. A host byte thus
+// waits in the device's receive buffer for the next comm release, as on the
+// Due. With no TCP client nobody can read the output, so the loop only
+// wakes every kUnreadSliceUs to keep the simulated time near the wall.
 #include "realtime.hpp"
 
 #include <arpa/inet.h>
@@ -18,13 +24,17 @@
 #include <termios.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
+#include <limits>
 #include <string>
 #include <vector>
 
+#include "sched/task_table.hpp"
 #include "sim_rig.hpp"
 
 namespace rehap::sim {
@@ -42,11 +52,18 @@ class Port {
   virtual ~Port() = default;
   virtual void accept_clients() {}
   // Reads what the host sent (nonblocking). Returns bytes, 0 if none.
+  // Only a descriptor ppoll() found ready is read (polled()): no system
+  // call per wake-up for a line that has nothing.
   virtual ssize_t read(uint8_t* out, size_t capacity) = 0;
   // Writes what the device sent; bytes that do not fit are dropped, as a
   // USB host that is not reading loses them.
   virtual void write(const uint8_t* data, size_t length) = 0;
   virtual void fds(std::vector<pollfd>& out) const = 0;
+  // What ppoll() said of the descriptors fds() gave, in the same order.
+  virtual void polled(const std::vector<pollfd>& fds) = 0;
+  // False when nobody can be reading what the device sends (a TCP port
+  // with no client); a pty cannot tell, so it always may be.
+  virtual bool has_reader() const { return true; }
 };
 
 class PtyPort final : public Port {
@@ -73,8 +90,11 @@ class PtyPort final : public Port {
   }
   const std::string& path() const { return path_; }
   ssize_t read(uint8_t* out, size_t capacity) override {
+    if (!readable_) return 0;
     const ssize_t n = ::read(master_, out, capacity);
-    return n > 0 ? n : 0;
+    if (n > 0) return n;
+    readable_ = false;
+    return 0;
   }
   void write(const uint8_t* data, size_t length) override {
     size_t done = 0;
@@ -85,8 +105,10 @@ class PtyPort final : public Port {
     }
   }
   void fds(std::vector<pollfd>& out) const override { out.push_back({master_, POLLIN, 0}); }
+  void polled(const std::vector<pollfd>& fds) override { readable_ = fds[0].revents != 0; }
 
  private:
+  bool readable_ = false;
   int master_ = -1;
   int slave_ = -1;
   std::string path_;
@@ -123,6 +145,8 @@ class TcpPort final : public Port {
   const std::string& address() const { return address_; }
 
   void accept_clients() override {
+    if (!listen_ready_) return;
+    listen_ready_ = false;
     for (;;) {
       const int fd = accept(listen_, nullptr, nullptr);
       if (fd < 0) return;
@@ -140,9 +164,10 @@ class TcpPort final : public Port {
     }
   }
   ssize_t read(uint8_t* out, size_t capacity) override {
-    if (client_ < 0) return 0;
+    if (client_ < 0 || !client_ready_) return 0;
     const ssize_t n = recv(client_, out, capacity, 0);
     if (n > 0) return n;
+    client_ready_ = false;
     if (n == 0 || (errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)) {
       std::fprintf(stderr, "rehap-sim: client disconnected (the device keeps running)\n");
       drop_client();
@@ -162,6 +187,11 @@ class TcpPort final : public Port {
     out.push_back({listen_, POLLIN, 0});
     if (client_ >= 0) out.push_back({client_, POLLIN, 0});
   }
+  void polled(const std::vector<pollfd>& fds) override {
+    listen_ready_ = fds[0].revents != 0;
+    client_ready_ = client_ >= 0 && fds.size() > 1 && fds[1].revents != 0;
+  }
+  bool has_reader() const override { return client_ >= 0; }
 
  private:
   void drop_client() {
@@ -170,9 +200,23 @@ class TcpPort final : public Port {
   }
   int listen_ = -1;
   int client_ = -1;
+  bool listen_ready_ = false;
+  bool client_ready_ = false;
   std::string address_;
 };
 
+// What the device sent, out to the host.
+void pump_output(SimRig& rig, Port& port) {
+  uint8_t buffer[4096];
+  for (;;) {
+    const size_t n = rig.host_link().read(buffer, sizeof buffer);
+    if (n == 0) break;
+    port.write(buffer, n);
+  }
+}
+
+// A new client, the host's bytes into the device's receive buffer, and the
+// device's output.
 void pump(SimRig& rig, Port& port) {
   uint8_t buffer[4096];
   port.accept_clients();
@@ -181,11 +225,71 @@ void pump(SimRig& rig, Port& port) {
     if (n <= 0) break;
     rig.host_link().write(buffer, static_cast<size_t>(n));
   }
-  for (;;) {
-    const size_t n = rig.host_link().read(buffer, sizeof buffer);
-    if (n == 0) break;
-    port.write(buffer, n);
+  pump_output(rig, port);
+}
+
+constexpr uint64_t kNever = std::numeric_limits<uint64_t>::max();
+// A host machine that stalled this long is not replayed faster than the
+// device could run: the simulated time just falls behind the wall.
+constexpr uint64_t kStallCapUs = 200000;
+// With nobody reading, how far the simulated time may lag the wall between
+// wake-ups (well under the stall cap, so it never falls behind for good).
+constexpr uint64_t kUnreadSliceUs = 100000;
+
+// Simulated time against the wall clock: sim = base_sim + speed * (wall - base).
+class WallMap {
+ public:
+  using clock = std::chrono::steady_clock;
+  explicit WallMap(double speed) : speed_(speed), base_(clock::now()) {}
+
+  // The simulated time the wall clock has reached; after a stall longer
+  // than the cap, no more than `now_us` + cap, and the map starts afresh there.
+  uint64_t target_us(uint64_t now_us) {
+    const clock::time_point wall = clock::now();
+    const double elapsed_ns = static_cast<double>(std::chrono::nanoseconds(wall - base_).count());
+    const uint64_t target = base_sim_us_ + static_cast<uint64_t>(elapsed_ns * speed_ * 1e-3);
+    if (target <= now_us + kStallCapUs) return target;
+    base_ = wall;
+    base_sim_us_ = now_us + kStallCapUs;
+    return base_sim_us_;
   }
+
+  // Nanoseconds of wall time until the simulated time reaches `sim_us`
+  // (rounded up, and a microsecond more so that target_us() has reached it
+  // on waking), 0 if it already has.
+  int64_t wall_ns_until(uint64_t sim_us) const {
+    if (sim_us <= base_sim_us_) return 0;
+    const double due_ns = static_cast<double>(sim_us - base_sim_us_) * 1e3 / speed_ + 1e3;
+    const double left_ns = due_ns - static_cast<double>(std::chrono::nanoseconds(clock::now() - base_).count());
+    return left_ns > 0.0 ? static_cast<int64_t>(std::ceil(left_ns)) : 0;
+  }
+
+ private:
+  double speed_;
+  clock::time_point base_;
+  uint64_t base_sim_us_ = 0;
+};
+
+// The first release of the device's comm task after `now_us`: the table
+// releases it on a fixed grid from its start (sched/task_table.hpp), and
+// only that task writes to the serial line (device/core/device).
+uint64_t next_comm_release_us(const SimRig& rig, uint64_t start_us, uint64_t now_us) {
+  const sched::TaskTable& tasks = rig.device().tasks();
+  const uint64_t period = tasks.config(static_cast<uint8_t>(sched::Task::kComm)).period_us;
+  return start_us + ((now_us - start_us) / period + 1) * period;
+}
+
+// The first injection or removal scheduled after `now_us`.
+uint64_t next_fault_us(const FaultSchedule& schedule, uint64_t now_us) {
+  uint64_t next = kNever;
+  for (const FaultInjection& f : schedule.faults()) {
+    for (const double t_s : {f.at_s, f.until_s}) {
+      if (t_s < 0.0) continue;
+      const uint64_t t_us = static_cast<uint64_t>(std::ceil(t_s * 1e6));
+      if (t_us > now_us) next = std::min(next, t_us);
+    }
+  }
+  return next;
 }
 
 }  // namespace
@@ -197,6 +301,17 @@ int run_realtime(const PlantParams& params, const RealtimeOptions& options) {
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
   signal(SIGPIPE, SIG_IGN);
+  // The stop signals are taken only inside ppoll(), which unblocks them
+  // atomically: one arriving while the machine runs is never lost to a
+  // sleep that began after the g_stop check.
+  sigset_t stop_signals;
+  sigset_t unblocked;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGINT);
+  sigaddset(&stop_signals, SIGTERM);
+  sigprocmask(SIG_BLOCK, &stop_signals, &unblocked);
+  sigdelset(&unblocked, SIGINT);
+  sigdelset(&unblocked, SIGTERM);
 
   SimRig rig(params, options.boot_id, options.seed);
   if (options.noise_rate > 0.0) {
@@ -221,39 +336,43 @@ int run_realtime(const PlantParams& params, const RealtimeOptions& options) {
                params.patient_height_m, params.patient_weight_kg, options.speed);
 
   rig.start();
+  const uint64_t start_us = rig.now_us();
+  const uint64_t end_us =
+      options.duration_s > 0.0 ? static_cast<uint64_t>(std::ceil(options.duration_s * 1e6)) : kNever;
   FaultSchedule schedule(options.faults);
   size_t announced = 0;
-  using clock = std::chrono::steady_clock;
-  clock::time_point base = clock::now();
-  uint64_t base_sim_us = 0;
+  WallMap wall(options.speed);
   std::vector<pollfd> fds;
-  while (!g_stop) {
-    const double wall_s = std::chrono::duration<double>(clock::now() - base).count();
-    uint64_t target = base_sim_us + static_cast<uint64_t>(wall_s * options.speed * 1e6);
-    // A host machine that stalled for long: do not try to replay it faster
-    // than the device could; the simulated time just falls behind the wall.
-    if (target > rig.now_us() + 200000u) {
-      target = rig.now_us() + 200000u;
-      base = clock::now();
-      base_sim_us = target;
-    }
-    // Advance in 1 ms slices, pumping bytes between them (the device's comm
-    // task reads every 2 ms; inside a slice it steps release by release).
-    while (rig.now_us() < target && !g_stop) {
-      rig.run_until_us(std::min<uint64_t>(target, rig.now_us() + 1000u));
+  // Up to the wall clock, stopping at every comm release (its output goes
+  // out at once, as the Due's USB drains continuously, even when catching
+  // up) and at every scheduled fault (applied at its exact time).
+  const auto advance_to_wall = [&] {
+    const uint64_t target = wall.target_us(rig.now_us());
+    while (rig.now_us() < target) {
+      const uint64_t now = rig.now_us();
+      rig.run_until_us(std::min({target, next_comm_release_us(rig, start_us, now), next_fault_us(schedule, now)}));
       schedule.step(rig, rig.now_s());
-      pump(rig, *port);
+      pump_output(rig, *port);
     }
     for (; announced < schedule.log().size(); ++announced) {
       std::fprintf(stderr, "rehap-sim: injected %s\n", schedule.log()[announced].dump().c_str());
     }
-    pump(rig, *port);
-    if (options.duration_s > 0.0 && rig.now_s() >= options.duration_s) break;
+  };
+  while (!g_stop) {
+    advance_to_wall();
+    pump(rig, *port);  // the host's bytes arrive now: read by the next comm release
+    if (rig.now_us() >= end_us) break;
+    const uint64_t now = rig.now_us();
+    const uint64_t output_us = port->has_reader() ? next_comm_release_us(rig, start_us, now) : now + kUnreadSliceUs;
+    const uint64_t wake_us = std::min({output_us, next_fault_us(schedule, now), end_us});
+    const int64_t wait_ns = wall.wall_ns_until(wake_us);
+    const timespec wait{static_cast<time_t>(wait_ns / 1000000000), static_cast<long>(wait_ns % 1000000000)};
     fds.clear();
     port->fds(fds);
-    timespec wait{0, 500000};  // 0.5 ms, or sooner on input
-    ppoll(fds.data(), fds.size(), &wait, nullptr);
+    ppoll(fds.data(), fds.size(), &wait, &unblocked);
+    port->polled(fds);
   }
+  if (g_stop) advance_to_wall();  // the stop comes now, not when the loop last woke
   rig.shut_down();  // local e-stop: motors off, the host hears a fault event
   rig.run_until_us(rig.now_us() + 5000u);
   pump(rig, *port);

@@ -23,7 +23,6 @@ struct RealtimeOptions {
   double noise_rate = 0.0;   // serial noise per byte, both directions
   double noise_drop_fraction = 0.5;
   double duration_s = 0.0;   // 0: until SIGINT/SIGTERM
-  std::string status_path;   // optional: a JSON line of the truth, each second
   std::vector<FaultInjection> faults;  // --faults FILE: scheduled by simulated time
 };
 
