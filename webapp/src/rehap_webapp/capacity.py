@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 from rehap_routines.limits import Limits
 
@@ -122,11 +123,12 @@ class Capacity:
         return {
             "link_lengths_m": {k: round(v, 4) for k, v in self.link_lengths_m.items()},
             "peak_gravity_torque_nm": {k: round(v, 2) for k, v in self.peak_torque_nm.items()},
-            "capacity_nm": self.capacity_nm,
-            "warnings": self.warnings,
+            "capacity_nm": dict(self.capacity_nm),
+            "warnings": list(self.warnings),
         }
 
 
+@lru_cache(maxsize=4096)  # a pure function of its arguments (Limits is frozen): every patient list asks it again
 def assess(height_m: float, weight_kg: float, limits: Limits) -> Capacity:
     leg = _Leg.on_machine(height_m, weight_kg)
     peaks: dict[str, float] = {}
