@@ -21,7 +21,6 @@ never silently skipped.
 from __future__ import annotations
 
 import asyncio
-import collections
 import logging
 import threading
 import time
@@ -247,8 +246,9 @@ class GatewayClient:
         ``parse`` turns a live payload into a record (anything with ``seq``
         and ``job_id``; a ValueError skips the payload), ``from_history``
         turns a history record (a model of ``models.py``) into the same
-        kind; ``tap(record)`` sees each live record as it arrives, unordered,
-        on Zenoh's thread (one subscription for a live view and the feed)."""
+        kind; ``tap(record)`` sees each live record as it is taken (at most
+        ``Follower.POLL_S`` late), unordered, on the follower's thread: one
+        subscription for a live view and the feed."""
         follower = Follower(self, callback, after_seq=after_seq, from_job_start=from_job_start, on_gap=on_gap,
                             gap_timeout_s=gap_timeout_s, first_message_timeout_s=first_message_timeout_s,
                             silence_s=silence_s, parse=parse, from_history=from_history, tap=tap)
@@ -266,11 +266,14 @@ class _Pending:
 class Follower:
     """See :meth:`GatewayClient.follow`. One worker thread; close() stops it.
 
-    Zenoh's callback threads only parse and append to a deque; the worker
-    wakes every ``POLL_S`` and orders what arrived, so the cost of a record
-    is one parse and one append, not a thread hand-off each."""
+    The subscribers queue samples in Zenoh's ring channels (no Python
+    callback thread per sample); the worker wakes every ``POLL_S``, takes
+    what arrived and orders it. A ring that overflowed (the worker stalled
+    for ``RING`` samples) dropped its oldest: a hole in ``seq``, refilled
+    from history like any other."""
 
-    POLL_S = 0.1
+    POLL_S = 0.05  # a tap's live view (the console plots at 20 Hz) is at most this late
+    RING = 8192  # samples per key: over a minute of state at 100 Hz
 
     def __init__(self, client: GatewayClient, callback: Callable[[Any, bool], None], *, after_seq: int | None,
                  from_job_start: bool, on_gap: Callable[[int, int], None] | None, gap_timeout_s: float,
@@ -294,17 +297,16 @@ class Follower:
         self.refilled = 0
         self.silences = 0  # times the live stream was silent for silence_s and history was asked
         self.gaps: list[tuple[int, int]] = []
-        self._arrived: collections.deque[Any] = collections.deque()  # append/popleft are thread-safe
+        self._subscribers: list[Any] = []
         self._stop = threading.Event()
         self._subscription: Subscription | None = None
         self._thread = threading.Thread(target=self._run, name=f"rehap-follow-{client.device_id}", daemon=True)
 
     def start(self) -> None:
         keys = self.client.keys
-        on_sample = _parser(self.parse, self._arrive)
-        self._subscription = Subscription(
-            [self.client.session.declare_subscriber(k, on_sample) for k in (keys.state, keys.event, keys.job)]
-        )
+        self._subscribers = [self.client.session.declare_subscriber(k, zenoh.handlers.RingChannel(self.RING))
+                             for k in (keys.state, keys.event, keys.job)]
+        self._subscription = Subscription(list(self._subscribers))
         self._thread.start()
 
     def close(self) -> None:
@@ -314,19 +316,22 @@ class Follower:
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=5.0)
 
-    def _arrive(self, record: Any) -> None:
-        """On Zenoh's thread."""
-        self._arrived.append(record)
-        if self.tap is not None:
-            self.tap(record)
-
     def _take(self) -> list[Any]:
+        """What arrived since the last call, parsed (and shown to the tap)."""
         taken = []
-        while True:
-            try:
-                taken.append(self._arrived.popleft())
-            except IndexError:
-                return taken
+        for subscriber in self._subscribers:
+            while (sample := subscriber.try_recv()) is not None:
+                try:
+                    taken.append(self.parse(sample.payload.to_bytes()))
+                except ValueError as error:
+                    log.warning("skipped a payload on %s that does not parse: %s", sample.key_expr, error)
+        if self.tap is not None:
+            for record in taken:
+                try:
+                    self.tap(record)
+                except Exception:
+                    log.exception("follow tap failed")
+        return taken
 
     # ------------------------------------------------------------------ worker
 
