@@ -212,7 +212,7 @@ def test_the_recorder_never_follows_live_only_when_a_runs_start_cannot_be_found(
             Client.asked += 1
             return HistoryReply(device_id="rig-1", error="the recording is busy")
 
-        def follow(self, callback, *, after_seq=None, on_gap=None):
+        def follow(self, callback, *, after_seq=None, on_gap=None, **feed):
             Client.follow_after = after_seq
 
     recorder = RunRecorder(web.app.state.db)

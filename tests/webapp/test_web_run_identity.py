@@ -95,7 +95,7 @@ def test_a_job_with_no_run_is_flagged_and_a_hold_for_another_job_never_reaches_i
                 session.add(ours)
                 session.commit()
                 ours_id = ours.id
-            web.app.state.hub.view(stack.device_id).job = None
+            web.app.state.hub.view(stack.device_id).job_record = None
             held = client.post(f"/api/runs/{ours_id}/hold")
             assert held.status_code == 409 and reply.job_id in held.json()["detail"], held.text
             time.sleep(0.3)

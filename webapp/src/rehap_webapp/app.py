@@ -72,6 +72,7 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
     app.state.recorder = RunRecorder(db)
     app.state.hub = DeviceHub(zenoh) if zenoh is not None and settings.zenoh_enabled else None
     if app.state.hub is not None:
+        app.state.recorder.tap = app.state.hub.tap  # the recorder's feed is the device's one subscription
         app.state.hub.on_device(app.state.recorder.attach)
         app.state.hub.on_present(app.state.recorder.reconcile_soon)  # runs whose job no gateway runs any more
         app.state.hub.add_listener(app.state.live.publish)

@@ -7,7 +7,11 @@ from the same flags as every other command: scouting off, loopback by
 default). It is opened in a thread that keeps trying, so the webapp can
 start before the gateway. Presence comes from the gateways' liveliness
 tokens (``rehap/*/alive``). Zenoh's callbacks only queue work; a worker
-thread declares the per-device subscriptions.
+thread makes each device's client. The device's records come from the
+recorder's ``follow()`` subscription, the only one per device: it hands each
+live record to :meth:`DeviceHub.tap` on Zenoh's thread, which keeps the
+latest state and job (parsed into the gateway's models only when an API
+answer reads them) and passes the record to the listeners (the live push).
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ from rehap_gateway.api.client import GatewayClient, Subscription, open_session, 
 from rehap_gateway.api.models import TERMINAL_JOB_STATES, Command, CommandReply, JobProgress, State
 from rehap_gateway.api.zenoh_config import ZenohSettings
 
+from .records import GatewayRecord
+
 __all__ = ["DeviceHub", "DeviceView"]
 
 log = logging.getLogger(__name__)
@@ -32,9 +38,27 @@ log = logging.getLogger(__name__)
 class DeviceView:
     device_id: str
     present: bool = False
-    state: State | None = None
-    job: JobProgress | None = None
+    state_record: GatewayRecord | None = None  # the latest of each, as it came
+    job_record: GatewayRecord | None = None
     last_seen_s: float | None = None
+
+    @property
+    def state(self) -> State | None:
+        return _model(self.state_record)
+
+    @property
+    def job(self) -> JobProgress | None:
+        return _model(self.job_record)
+
+
+def _model(record: GatewayRecord | None) -> Any:
+    if record is None:
+        return None
+    try:
+        return record.model()
+    except ValueError as error:  # it had the fields the webapp stores, not all the model's
+        log.warning("the latest %s of %s does not validate: %s", record.topic, record.device_id, error)
+        return None
 
 
 Listener = Callable[[str, Any], None]  # (device_id, record or {"presence": bool})
@@ -129,10 +153,10 @@ class DeviceHub:
             view = self._views.setdefault(device_id, DeviceView(device_id))
             appeared = alive and not view.present
             view.present = alive
-            if appeared and view.job is not None and view.job.state not in TERMINAL_JOB_STATES:
+            if appeared and view.job_record is not None and view.job_record.state not in TERMINAL_JOB_STATES:
                 # a gateway back from a restart runs no job; one back from a router restart still
                 # runs it and says so within 100 ms: never show a job "running" that nothing runs
-                view.job = None
+                view.job_record = None
             new = alive and device_id not in self._clients
             if new:
                 client = GatewayClient(self.session, device_id)
@@ -145,7 +169,6 @@ class DeviceHub:
                 except Exception:
                     log.exception("presence callback failed for %s", device_id)
         if new:
-            client.on_any(lambda record: self._record(device_id, record))
             for callback in self._on_device:
                 try:
                     callback(client)
@@ -153,14 +176,19 @@ class DeviceHub:
                     log.exception("device callback failed for %s", device_id)
         self._notify(device_id, {"presence": alive})
 
-    def _record(self, device_id: str, record: Any) -> None:
+    def tap(self, device_id: str) -> Callable[[GatewayRecord], None]:
+        """Where the device's live records go (the recorder's feed calls it on Zenoh's thread)."""
+        return lambda record: self._record(device_id, record)
+
+    def _record(self, device_id: str, record: GatewayRecord) -> None:
         view = self._views.get(device_id)
         if view is not None:
             view.last_seen_s = time.time()
-            if isinstance(record, State):
-                view.state = record
-            elif isinstance(record, JobProgress):
-                view.job = record
+            topic = record.topic
+            if topic == "state":
+                view.state_record = record
+            elif topic == "job":
+                view.job_record = record
         self._notify(device_id, record)
 
     def _notify(self, device_id: str, item: Any) -> None:

@@ -14,8 +14,11 @@ may send ``{"state_hz": 5}`` or ``{"devices": ["rig-1"]}`` at any time; a
 message it cannot read is answered with ``{"topic": "error"}``, and a binary
 frame (1003) or a text frame over ``MAX_MESSAGE_CHARS`` (1009) closes the socket.
 
-Zenoh's threads hand records to the event loop (``call_soon_threadsafe``),
-where each client keeps only the newest state per device.
+The hub keeps the newest state and job record per device, set from Zenoh's
+threads without waking the event loop; each client's beat sends those newer
+than what it last sent, as the gateway published them (no re-serialising).
+Only what is sent at once (events, a job's change of state, presence)
+crosses into the event loop (``call_soon_threadsafe``), a few per run.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, Query, WebSocket, WebSocketDisconnect
 
 from .auth import ANY_ROLE, Principal, Require, authenticate
+from .records import GatewayRecord
 
 __all__ = ["LiveHub", "router"]
 
@@ -40,31 +44,28 @@ UNSUPPORTED_DATA, MESSAGE_TOO_BIG = 1003, 1009  # RFC 6455 close codes
 
 
 class _Client:
-    def __init__(self, websocket: WebSocket, devices: set[str] | None, state_hz: float) -> None:
+    def __init__(self, hub: "LiveHub", websocket: WebSocket, devices: set[str] | None, state_hz: float) -> None:
+        self.hub = hub
         self.websocket = websocket
         self.devices = devices
         self.state_hz = state_hz
-        self.latest: dict[tuple[str, str], Any] = {}  # (device, topic) -> newest state / job record
-        self.job_states: dict[str, str] = {}
-        self.queue: asyncio.Queue[dict[str, Any]] = asyncio.Queue(MAX_QUEUED)
+        #: (device, topic) -> the state / job record last sent (or current when the client came: not sent)
+        self.sent: dict[tuple[str, str], GatewayRecord] = hub.latest.copy()
+        self.queue: asyncio.Queue[str] = asyncio.Queue(MAX_QUEUED)
         self.dropped = 0
 
-    def offer(self, device_id: str, item: Any) -> None:
+    def offer(self, device_id: str, item: GatewayRecord | dict[str, Any]) -> None:
+        """On the event loop: a message to send at once."""
         if self.devices is not None and device_id not in self.devices:
             return
         if isinstance(item, dict):  # presence
-            self._put({"topic": "presence", "device_id": device_id, "present": item["presence"]})
+            self._put(json.dumps({"topic": "presence", "device_id": device_id, "present": item["presence"]}))
             return
-        if item.topic == "job" and self.job_states.get(device_id) != item.state:
-            self.job_states[device_id] = item.state
-            self.latest.pop((device_id, "job"), None)
-            self._put(item.model_dump(mode="json"))
-        elif item.topic in ("state", "job"):
-            self.latest[(device_id, item.topic)] = item
-        else:
-            self._put(item.model_dump(mode="json"))
+        if item.topic == "job":  # a change of state: its progress is not sent again on the beat
+            self.sent[(device_id, "job")] = item
+        self._put(item.payload)
 
-    def _put(self, message: dict[str, Any]) -> None:
+    def _put(self, message: str) -> None:
         if self.queue.full():
             self.queue.get_nowait()
             self.dropped += 1
@@ -76,14 +77,15 @@ class _Client:
             wait = max(0.0, next_due - time.monotonic())
             try:
                 message = await asyncio.wait_for(self.queue.get(), timeout=wait)
-                await self.websocket.send_text(json.dumps(message))
+                await self.websocket.send_text(message)
             except asyncio.TimeoutError:
                 pass
             now = time.monotonic()
             if now >= next_due:
-                latest, self.latest = self.latest, {}
-                for record in latest.values():
-                    await self.websocket.send_text(record.model_dump_json())
+                for key, record in self.hub.latest.copy().items():  # copy(): Zenoh's threads add devices
+                    if self.sent.get(key) is not record and (self.devices is None or key[0] in self.devices):
+                        self.sent[key] = record
+                        await self.websocket.send_text(record.payload)
                 # on a fixed beat from the last due time, so sending takes no
                 # share of the rate; a client more than a period behind
                 # starts a new beat instead of getting a burst
@@ -92,22 +94,35 @@ class _Client:
 
 
 class LiveHub:
-    """The clients connected now; fed from Zenoh threads through the event loop."""
+    """The clients connected now and the newest state and job per device, fed from Zenoh's threads."""
 
     def __init__(self) -> None:
         self.loop: asyncio.AbstractEventLoop | None = None
         self.clients: set[_Client] = set()
+        self.latest: dict[tuple[str, str], GatewayRecord] = {}  # (device, "state" | "job") -> newest
+        self._jobs: dict[str, tuple[str | None, str | None]] = {}  # device -> (job id, state) last seen
 
     def attach(self, loop: asyncio.AbstractEventLoop) -> None:
         self.loop = loop
 
-    def publish(self, device_id: str, item: Any) -> None:
-        """From any thread."""
+    def publish(self, device_id: str, item: GatewayRecord | dict[str, Any]) -> None:
+        """From any thread: a record, or ``{"presence": bool}``."""
+        if not isinstance(item, dict):
+            topic = item.topic
+            if topic == "state":
+                self.latest[(device_id, topic)] = item
+                return
+            if topic == "job":
+                self.latest[(device_id, topic)] = item
+                job = (item.job_id, item.state)
+                if self._jobs.get(device_id) == job:
+                    return  # progress: the beat sends the newest
+                self._jobs[device_id] = job
         loop = self.loop
         if loop is not None and self.clients and not loop.is_closed():
             loop.call_soon_threadsafe(self._fan_out, device_id, item)
 
-    def _fan_out(self, device_id: str, item: Any) -> None:
+    def _fan_out(self, device_id: str, item: GatewayRecord | dict[str, Any]) -> None:
         for client in list(self.clients):
             client.offer(device_id, item)
 
@@ -151,7 +166,7 @@ async def live(websocket: WebSocket, devices: str | None = Query(default=None, m
     settings = websocket.app.state.settings
     hub: LiveHub = websocket.app.state.live
     await websocket.accept()
-    client = _Client(websocket, _parse_devices(devices), min(state_hz, settings.ws_max_state_hz))
+    client = _Client(hub, websocket, _parse_devices(devices), min(state_hz, settings.ws_max_state_hz))
     hub.clients.add(client)
     sender = asyncio.create_task(client.send_loop())
     checker = asyncio.create_task(_recheck(websocket, settings.ws_recheck_s))  # logout, expiry, revoke: 4401
@@ -185,10 +200,10 @@ async def live(websocket: WebSocket, devices: str | None = Query(default=None, m
                     if devices is not None and not (isinstance(devices, list) and all(isinstance(d, str) for d in devices)):
                         raise ValueError("devices must be a list of device ids or null")
                     client.devices = set(devices) if devices else None
-                client._put({"topic": "settings", "state_hz": client.state_hz,
-                             "devices": sorted(client.devices) if client.devices else None})
+                client._put(json.dumps({"topic": "settings", "state_hz": client.state_hz,
+                                        "devices": sorted(client.devices) if client.devices else None}))
             except (ValueError, TypeError, AttributeError, RecursionError) as error:  # RecursionError: [[[[…
-                client._put({"topic": "error", "detail": f"not understood: {error}"})
+                client._put(json.dumps({"topic": "error", "detail": f"not understood: {error}"}))
     except WebSocketDisconnect:
         pass
     except RuntimeError:  # the checker closed it while this waited

@@ -1,10 +1,13 @@
 """Stores every run from the gateway's Zenoh stream, with no gap.
 
 Per device, one ``GatewayClient.follow()`` feed: gap-free and in ``seq``
-order, holes in the live stream refilled from the gateway's ``history``.
-Records whose ``job_id`` is one of our runs go to ``run_records``, in
-transactions of at most ~100 ms of records, together with the run's
-progress and final state; nothing else is kept.
+order, holes in the live stream (and a stream gone silent) refilled from
+the gateway's ``history``. It is the webapp's only subscription to the
+device: each live record, parsed once (``records.py``), also goes to the
+device hub (``tap``). Records whose ``job_id`` is one of our runs go to
+``run_records`` with their payload as the gateway published it, in one
+transaction every ~100 ms, together with the run's progress and final
+state; nothing else is kept.
 
 After a restart (even a SIGKILL) the runs that were not finished are
 loaded, and each device's feed starts after the last record stored for
@@ -18,19 +21,19 @@ from __future__ import annotations
 
 import json
 import logging
-import queue
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
-from sqlalchemy import func, insert, or_, select, update
+from sqlalchemy import func, or_, select, update
 
 from rehap_gateway.api.client import GatewayClient
-from rehap_gateway.api.models import TERMINAL_JOB_STATES, HistoryQuery, JobProgress, JobTransitionEvent, State
+from rehap_gateway.api.models import TERMINAL_JOB_STATES, HistoryQuery, JobProgress
 
 from .db.engine import Database
 from .db.models import Run, RunRecord
+from .records import GatewayRecord, from_history, parse_live
 
 __all__ = ["RunRecorder"]
 
@@ -55,28 +58,60 @@ class _Starting:
     held: list[Any] = field(default_factory=list)
 
 
-def _row(run_id: int, record: Any) -> dict[str, Any]:
-    row: dict[str, Any] = {
-        "run_id": run_id, "seq": record.seq, "topic": record.topic, "kind": getattr(record, "kind", None),
-        "gateway_time_s": record.gateway_time_s, "device_time_us": getattr(record, "device_time_us", None),
-        "payload": record.model_dump_json(),
+_NO_LINK = {"reference_deg": None, "position_deg": None, "velocity_deg_s": None}
+_INSERT_RECORDS = RunRecord.__table__.insert()  # Core, one executemany: the ORM's bulk path costs more a row
+
+
+def _row(run_id: int, record: GatewayRecord) -> dict[str, Any]:
+    """Every column, for every topic (one executemany takes its columns from the first row)."""
+    data = record.data
+    state = data["topic"] == "state"
+    femur, tibia = (data["femur"], data["tibia"]) if state else (_NO_LINK, _NO_LINK)
+    return {
+        "run_id": run_id, "seq": data["seq"], "topic": data["topic"], "kind": data.get("kind"),
+        "gateway_time_s": data["gateway_time_s"], "device_time_us": data.get("device_time_us"),
+        "device_state": data["state"] if state else None,
+        "femur_reference_deg": femur["reference_deg"], "femur_position_deg": femur["position_deg"],
+        "femur_velocity_deg_s": femur["velocity_deg_s"],
+        "tibia_reference_deg": tibia["reference_deg"], "tibia_position_deg": tibia["position_deg"],
+        "tibia_velocity_deg_s": tibia["velocity_deg_s"],
+        "payload": record.payload,
     }
-    if isinstance(record, State):
-        row.update(device_state=record.state,
-                   femur_reference_deg=record.femur.reference_deg, femur_position_deg=record.femur.position_deg,
-                   femur_velocity_deg_s=record.femur.velocity_deg_s,
-                   tibia_reference_deg=record.tibia.reference_deg, tibia_position_deg=record.tibia.position_deg,
-                   tibia_velocity_deg_s=record.tibia.velocity_deg_s)
-    return row
+
+
+class _Inbox:
+    """What the feeds hand the writer: appended without waking it (it drains every ``BATCH_S``)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._items: list[Any] = []
+
+    def put(self, item: Any) -> None:
+        with self._lock:
+            self._items.append(item)
+
+    def take(self, busy: threading.Event) -> list[Any]:
+        """Everything queued; ``busy`` is set in the same step, so :meth:`RunRecorder.idle` never sees neither."""
+        with self._lock:
+            items, self._items = self._items, []
+            if items:
+                busy.set()
+            return items
+
+    def empty(self) -> bool:
+        with self._lock:
+            return not self._items
 
 
 class RunRecorder:
-    def __init__(self, db: Database) -> None:
+    def __init__(self, db: Database, tap: Callable[[str], Callable[[GatewayRecord], None]] | None = None) -> None:
         self.db = db
+        #: tap(device_id): where that device's live records go as well (the device hub), or None
+        self.tap = tap
         self._jobs: dict[tuple[str, str], _Job] = {}  # (device_id, job_id)
         self._starting: dict[str, _Starting] = {}
         self._lock = threading.Lock()
-        self._inbox: queue.Queue[Any] = queue.Queue()
+        self._inbox = _Inbox()
         self._stop = threading.Event()
         self._busy = threading.Event()
         self._thread = threading.Thread(target=self._writer, name="rehap-web-recorder", daemon=True)
@@ -101,7 +136,6 @@ class RunRecorder:
 
     def close(self) -> None:
         self._stop.set()
-        self._inbox.put(None)
         if self._thread.is_alive():
             self._thread.join(timeout=10)
 
@@ -187,10 +221,12 @@ class RunRecorder:
                 starts.append(reply.records[0].seq - 1)
         after = min(starts) if starts else None
         log.info("recording %s from %s", client.device_id, "live" if after is None else f"seq {after}")
-        client.follow(lambda record, live: self._received(record, live), after_seq=after,
-                      on_gap=lambda first, last: self._inbox.put(("gap", client.device_id, first, last)))
+        client.follow(self._received, after_seq=after,
+                      on_gap=lambda first, last: self._inbox.put(("gap", client.device_id, first, last)),
+                      parse=parse_live, from_history=from_history,
+                      tap=self.tap(client.device_id) if self.tap is not None else None)
 
-    def _received(self, record: Any, live: bool) -> None:
+    def _received(self, record: GatewayRecord, live: bool) -> None:
         job_id = record.job_id
         if live and job_id:
             with self._lock:
@@ -258,22 +294,15 @@ class RunRecorder:
     # ------------------------------------------------------------------ writer
 
     def _writer(self) -> None:
+        """Every ``BATCH_S``, what arrived in one transaction; after close(), a last one."""
         retry: list[Any] = []
-        while not self._stop.is_set():
-            try:
-                first = self._inbox.get(timeout=0.5)
-            except queue.Empty:
-                if not retry:
-                    continue
-                first = ()
+        stopping = False
+        while not stopping:
+            stopping = self._stop.wait(BATCH_S)
+            batch = retry + self._inbox.take(self._busy)
+            if not batch:
+                continue
             self._busy.set()
-            batch = retry + [first]
-            deadline = time.monotonic() + BATCH_S
-            while time.monotonic() < deadline:
-                try:
-                    batch.append(self._inbox.get(timeout=max(0.0, deadline - time.monotonic())))
-                except queue.Empty:
-                    break
             try:
                 self._write(self._flatten(batch))
                 retry = []
@@ -290,7 +319,7 @@ class RunRecorder:
         for item in batch:
             if isinstance(item, list):
                 items.extend(item)
-            elif item is not None and item != ():
+            else:
                 items.append(item)
         return items
 
@@ -298,7 +327,7 @@ class RunRecorder:
         """One transaction; the in-memory cursors move only once it committed."""
         self._last_batch = batch  # what a failed transaction must retry
         rows: list[dict[str, Any]] = []
-        updates: dict[int, dict[str, Any]] = {}
+        changes: dict[int, dict[str, Any]] = {}  # run id -> its columns to set
         gaps: list[tuple[str, int, int]] = []
         last_seq: dict[tuple[str, str], int] = {}
         seen: set[tuple[tuple[str, str], int]] = set()
@@ -319,33 +348,38 @@ class RunRecorder:
                 seen.add((key, item.seq))
                 last_seq[key] = item.seq
                 rows.append(_row(job.run_id, item))
-                update = updates.setdefault(job.run_id, {})
-                if isinstance(item, JobProgress):
-                    update.update(progress=item.progress, state=item.state)
-                    if item.state in TERMINAL_JOB_STATES and item.reason:
-                        update["reason"] = item.reason
-                elif isinstance(item, JobTransitionEvent):  # the reason of the latest transition
-                    update.update(state=item.current, reason=item.reason)
-                if update.get("state") in TERMINAL_JOB_STATES:
-                    update.setdefault("ended_s", item.gateway_time_s)
-                if update.get("state") == "completed":
-                    update["progress"] = 1.0  # whichever of the final transition and progress comes first
+                data = item.data
+                if data["topic"] == "job":
+                    change = changes.setdefault(job.run_id, {})
+                    change.update(progress=data["progress"], state=data["state"])
+                    if data["state"] in TERMINAL_JOB_STATES and data.get("reason"):
+                        change["reason"] = data["reason"]
+                elif data.get("kind") == "job_transition":  # the reason of the latest transition
+                    change = changes.setdefault(job.run_id, {})
+                    change.update(state=data["current"], reason=data.get("reason"))
+                else:
+                    continue
+                if change.get("state") in TERMINAL_JOB_STATES:
+                    change.setdefault("ended_s", data["gateway_time_s"])
+                if change.get("state") == "completed":
+                    change["progress"] = 1.0  # whichever of the final transition and progress comes first
             gap_runs = [(job.run_id, first, last) for device_id, first, last in gaps
                         for job in self._jobs.values() if job.device_id == device_id]
         if rows or gap_runs:
             with self.db.transaction() as session:
                 if rows:
-                    session.execute(insert(RunRecord), rows)
-                for run_id, update in updates.items():
-                    run = session.get(Run, run_id)
-                    if run is None:
-                        continue
-                    if run.state in TERMINAL_JOB_STATES:  # a final state is never changed back
-                        update.pop("state", None)
-                        update.pop("ended_s", None)
-                        update.pop("progress", None)
-                    for key, value in update.items():
-                        setattr(run, key, value)
+                    session.execute(_INSERT_RECORDS, rows)
+                if changes:
+                    states = dict(session.execute(select(Run.id, Run.state).where(Run.id.in_(changes))).all())
+                    for run_id, change in changes.items():
+                        if run_id not in states:
+                            continue
+                        if states[run_id] in TERMINAL_JOB_STATES:  # a final state is never changed back
+                            change.pop("state", None)
+                            change.pop("ended_s", None)
+                            change.pop("progress", None)
+                        if change:
+                            session.execute(update(Run).where(Run.id == run_id).values(**change))
                 for run_id, first, last in gap_runs:
                     run = session.get(Run, run_id)
                     if run is not None and run.state not in TERMINAL_JOB_STATES:

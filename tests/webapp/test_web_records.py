@@ -1,0 +1,60 @@
+"""The webapp's one parse of a gateway record: what it stores and forwards is the payload as published."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rehap_gateway.api.models import JobProgress, JobTransitionEvent, LinkState, State, parse_record
+from rehap_webapp.recorder import _row
+from rehap_webapp.records import from_history, parse_live
+
+
+def _state(seq: int = 7) -> State:
+    link = LinkState(reference_deg=1.25, position_deg=1.5, velocity_deg_s=-0.5, output_duty=0.1)
+    return State(device_id="rig-1", seq=seq, job_id="job-1", device_time_us=70_000, state="running",
+                 queue_credits=8, femur=link, tibia=link)
+
+
+def _records() -> list:
+    return [_state(),
+            JobProgress(device_id="rig-1", seq=8, job_id="job-1", state="running", progress=0.5, elapsed_s=1.0,
+                        remaining_s=1.0, total_s=2.0),
+            JobTransitionEvent(device_id="rig-1", seq=9, job_id="job-1", previous="running", current="failed",
+                               reason="fault")]
+
+
+@pytest.mark.parametrize("model", _records(), ids=lambda m: m.topic)
+def test_a_live_record_and_the_same_record_from_history_store_the_same_row(model) -> None:
+    published = model.model_dump_json()
+    live, backfilled = parse_live(published.encode()), from_history(parse_record(published))
+    assert live.payload == published == backfilled.payload  # as published: no re-serialising
+    assert _row(3, live) == _row(3, backfilled)
+    assert live.model() == model and (live.seq, live.topic, live.job_id) == (model.seq, model.topic, "job-1")
+
+
+def test_a_state_row_has_its_numbers_in_columns_and_other_rows_none() -> None:
+    state, progress, _ = (_row(1, parse_live(m.model_dump_json().encode())) for m in _records())
+    assert (state["seq"], state["device_state"], state["femur_position_deg"], state["tibia_velocity_deg_s"]) == (
+        7, "running", 1.5, -0.5)
+    assert progress.keys() == state.keys()  # one executemany takes its columns from the first row
+    assert progress["device_state"] is None and progress["femur_position_deg"] is None
+
+
+@pytest.mark.parametrize("change, says", [
+    (None, "JSON object"),
+    ({"topic": "status"}, "topic"),
+    ({"seq": 0}, "seq"),
+    ({"seq": True}, "seq"),
+    ({"device_id": None}, "device_id"),
+    ({"gateway_time_s": "now"}, "gateway_time_s"),
+    ({"femur": {"reference_deg": 1.0, "position_deg": "x", "velocity_deg_s": 0.0}}, "femur"),
+    ({"tibia": None}, "tibia"),
+    ({"state": 3}, "state"),
+])
+def test_a_payload_missing_what_is_stored_is_refused_saying_which_field(change, says) -> None:
+    data = json.loads(_state().model_dump_json())
+    payload = b"[1]" if change is None else json.dumps({**data, **change}).encode()
+    with pytest.raises(ValueError, match=says):
+        parse_live(payload)
