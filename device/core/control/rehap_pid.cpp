@@ -44,6 +44,10 @@ RehapPid::Config RehapPid::femur_defaults() {
   c.deadzone_duty = 0.04f;
   c.deadzone_ramp_duty = 0.02f;
   c.hold_band_deg = 0.1f;
+  // Ahead of the reference by up to 1 deg the femur waits for it: bursting
+  // back (0.34 deg ahead after a lifting burst, 80 kg) shoved the knee's worm
+  // loose while it lowered, and the knee overspeeded (combined, 5.1 s).
+  c.ahead_band_deg = 1.0f;
   c.creep_speed_deg_s = 3.0f;
   c.creep_min_duty = 0.25f;
   c.catch_speed_deg_s = 5.0f;
@@ -78,6 +82,7 @@ RehapPid::Config RehapPid::tibia_defaults() {
   c.creep_min_duty = 0.0f;
   c.stuck_travel_deg = 0.0f;
   c.max_release_duty_s = 40.0f;
+  c.ahead_band_deg = 0.3f;
   c.catch_speed_deg_s = 7.0f;
   c.breakaway_rate_duty_s = 0.6f;  // 1 % of duty is 3 deg/s on the direct-drive knee
   c.gravity_lower_gain = 0.05f;
@@ -115,6 +120,7 @@ void RehapPid::configure(const Config& config) {
   fall_step_ = config.max_release_duty_s * dt;
   catch_ff_ = config.kv_ff_per_deg_s * config.catch_speed_deg_s;
   deadzone_slope_ = 1.0f - config.deadzone_duty;
+  inv_deadzone_slope_ = reciprocal_or_zero(deadzone_slope_);
   // Whole periods (rounded up) the encoder must not count for "at rest".
   const float periods = config.stuck_time_s * reciprocal_or_zero(dt);
   stuck_periods_ = !lt_f(periods, static_cast<float>(kMaxPeriodsSinceCount))
@@ -133,6 +139,7 @@ void RehapPid::reset() {
   catching_ = false;
   catch_sign_ = 0.0f;
   broke_loose_ = false;
+  burst_fresh_ = false;
   slewing_ = false;
   periods_since_count_ = kMaxPeriodsSinceCount;
   last_interval_periods_ = kMaxPeriodsSinceCount;
@@ -236,12 +243,22 @@ void RehapPid::estimate_speed(float measured_deg, float dt_s) {
 // Stuck again: the integral that makes the drive (rest + integral) reach,
 // in direction sign, restart_margin_duty below what last broke the link
 // loose (unchanged if it already does, or nothing was learnt).
-float RehapPid::restart(float integral, float rest, float sign) const {
-  const float ratio = breakaway_ratio_[lowering_ ? 1 : 0];
-  if (!is_positive(ratio) || !is_positive(config_.restart_margin_duty)) return integral;
-  const float u = min_f(ratio * abs_f(feedforward_), config_.max_duty) - config_.restart_margin_duty;
+// A burst's first period (exact): the drive starts there whatever the
+// integral asked, so a motor stronger than assumed does not race off at the
+// feed-forward (the learnt breakaway caps the burst as well as floors it).
+float RehapPid::restart(float integral, float rest, float sign, bool exact) const {
+  const float u = restart_level();
+  if (!is_positive(u) || !is_positive(config_.restart_margin_duty)) return integral;
   const float short_by = u - (rest + integral) * sign;
-  return is_positive(short_by) ? integral + sign * short_by : integral;
+  return is_positive(short_by) || exact ? integral + sign * short_by : integral;
+}
+
+// restart_margin_duty below what last broke the link loose, as a duty before
+// the dead zone (0: nothing learnt yet).
+float RehapPid::restart_level() const {
+  const float ratio = breakaway_ratio_[lowering_ ? 1 : 0];
+  if (!is_positive(ratio)) return 0.0f;
+  return min_f(ratio * abs_f(feedforward_), config_.max_duty) - config_.restart_margin_duty;
 }
 
 float RehapPid::update(const JointSample& sample, float dt_s) {
@@ -257,6 +274,7 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
   // outside it, a catch-up burst at catch_speed_deg_s until the link crosses
   // the reference, then rest again.
   bool creeping = lt_f(abs_f(sample.reference_deg_s), config_.creep_speed_deg_s);
+  preload_duty_ = 0.0f;
   // Only a link that needs a stall-monitor-sized duty to move must creep;
   // a light one follows a slow reference continuously (a femur bursting at
   // 1 deg/s jerks the knee it carries by +-4 deg/s).
@@ -279,10 +297,11 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
              // Ahead of a (slowly) moving reference: it comes to the link;
              // bursting back would only start a limit cycle.
              !(sign_f(error_deg) * sign_f(sample.reference_deg_s) < 0.0f &&
-               lt_f(abs_f(error_deg), 3.0f * config_.hold_band_deg))) {
+               lt_f(abs_f(error_deg), config_.ahead_band_deg))) {
     catching_ = true;
     catch_sign_ = sign_f(error_deg);
     broke_loose_ = false;
+    burst_fresh_ = true;
     burst_start_deg_ = sample.measured_deg;
   }
 
@@ -317,7 +336,11 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
   // load), learnt only where the feed-forward is a real load, and bounded.
   if (counted_from_rest_ && driven && is_positive(last_step_deg_) == is_positive(last_u_) &&
       is_positive(last_u_) == is_positive(w) && gt_f(abs_f(last_ff_), kRestartMinFeedforward)) {
-    breakaway_ratio_[lowering_ ? 1 : 0] = min_f(abs_f(last_u_) / abs_f(last_ff_), kRestartMaxRatio);
+    // What was applied (before the dead zone), not what was asked: a drive
+    // still slewing up has not reached its target.
+    const float applied =
+        min_f(abs_f(last_u_), clamp_f(abs_f(last_duty_) - config_.deadzone_duty, 0.0f, 1.0f) * inv_deadzone_slope_);
+    breakaway_ratio_[lowering_ ? 1 : 0] = min_f(applied / abs_f(last_ff_), kRestartMaxRatio);
   }
   const float breakaway_step = nominal ? breakaway_step_ : config_.breakaway_rate_duty_s * dt_s;
   float target;
@@ -345,10 +368,14 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
       // integral never runs ahead of what the motor has been given.
       // Only a link at rest is held by its worm: one that moves (the wrong
       // way: pushed, dragged) is not helped by pushing harder.
-      if (!slewing_ && at_rest) {
+      preload_duty_ = at_rest ? restart_level() : 0.0f;
+      if (burst_fresh_ && at_rest) {
+        candidate_integral = restart(candidate_integral, feedforward_, catch_sign_, true);
+      } else if (!slewing_ && at_rest) {
         candidate_integral += catch_sign_ * breakaway_step;
-        candidate_integral = restart(candidate_integral, feedforward_, catch_sign_);
+        candidate_integral = restart(candidate_integral, feedforward_, catch_sign_, false);
       }
+      burst_fresh_ = false;
       // Lowering, the worm's stiction makes the link jump once loose (the
       // knee: 0 to 20 deg/s within a count): a burst is one impulse, cut
       // at the first count; the link coasts a few tenths of a degree.
@@ -368,7 +395,7 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
       if (!slewing_ && at_rest &&
           (!is_positive(config_.stuck_travel_deg) || gt_f(stopped_travel_deg_, config_.stuck_travel_deg))) {
         candidate_integral += w * breakaway_step;
-        candidate_integral = restart(candidate_integral, feedforward_ + proportional, sign_f(w));
+        candidate_integral = restart(candidate_integral, feedforward_ + proportional, sign_f(w), false);
       }
     }
     // Racing: the link runs faster than asked, along the motion, by more
@@ -412,8 +439,19 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
   // never a shock, and the worm holds the leg.
   const float rise = nominal ? rise_step_ : config_.max_slew_duty_s * dt_s;
   const float fall = nominal ? fall_step_ : config_.max_release_duty_s * dt_s;
-  const float up = is_negative(last_duty_) ? fall : rise;
-  const float down = is_positive(last_duty_) ? fall : rise;
+  float up = is_negative(last_duty_) ? fall : rise;
+  float down = is_positive(last_duty_) ? fall : rise;
+  // At rest in a burst the worm holds the link: the drive may rise as fast
+  // as it may fall up to just below what last broke it loose (the patient
+  // feels nothing until it moves), then ramps.
+  if (is_positive(preload_duty_)) {
+    const float preload = compensate_deadzone(preload_duty_);
+    if (is_positive(catch_sign_)) {
+      up = max_f(up, min_f(fall_step_, preload - last_duty_));
+    } else {
+      down = max_f(down, min_f(fall_step_, preload + last_duty_));
+    }
+  }
   const float duty = clamp_f(target, last_duty_ - down, last_duty_ + up);
   slewing_ = !(duty == target);
   last_duty_ = duty;

@@ -111,6 +111,9 @@ class RehapPid final : public Controller {
     float deadzone_duty;
     float deadzone_ramp_duty;
     float hold_band_deg;
+    // Ahead of a slowly moving reference by less than this: wait for it
+    // (bursting back only starts a limit cycle).
+    float ahead_band_deg;
     // Below creep_speed_deg_s of reference speed the link moves in bursts
     // (see update()): at catch_speed_deg_s, the integral ramping at
     // breakaway_rate_duty_s while the link fails to break loose.
@@ -173,7 +176,8 @@ class RehapPid final : public Controller {
   float load_fraction(float femur_deg, float tibia_deg) const;
   float cached_load_fraction(const JointSample& sample);
   void estimate_speed(float measured_deg, float dt_s);
-  float restart(float integral, float rest, float sign) const;
+  float restart(float integral, float rest, float sign, bool exact) const;
+  float restart_level() const;
 
   // No count for this long (1 s): the speed is 0 and "since the last count"
   // saturates here.
@@ -199,6 +203,7 @@ class RehapPid final : public Controller {
   bool catching_ = false;
   float catch_sign_ = 0.0f;
   bool broke_loose_ = false;
+  bool burst_fresh_ = false;  // a burst's first period: restart from the learnt breakaway
   bool slewing_ = false;
   // Per nominal period (configure()).
   float ki_dt_ = 0.0f;
@@ -209,6 +214,8 @@ class RehapPid final : public Controller {
   float fall_step_ = 0.0f;
   float catch_ff_ = 0.0f;
   float deadzone_slope_ = 1.0f;
+  float inv_deadzone_slope_ = 1.0f;
+  float preload_duty_ = 0.0f;  // at rest in a burst: the drive may rise fast to this (restart_level())
   uint16_t stuck_periods_ = 0;
   // The speed estimate (estimate_speed()).
   uint16_t periods_since_count_ = kMaxPeriodsSinceCount;

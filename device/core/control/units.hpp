@@ -80,6 +80,7 @@ constexpr float kGravity_m_s2 = 9.80665f;
 }
 
 [[gnu::always_inline]] inline float min_f(float a, float b) { return lt_f(b, a) ? b : a; }
+[[gnu::always_inline]] inline float max_f(float a, float b) { return lt_f(a, b) ? b : a; }
 
 // Clamp that maps NaN to 0: a NaN never reaches a motor. The safety
 // supervisor still sees the NaN in its own inputs.
