@@ -58,3 +58,39 @@ def test_a_payload_missing_what_is_stored_is_refused_saying_which_field(change, 
     payload = b"[1]" if change is None else json.dumps({**data, **change}).encode()
     with pytest.raises(ValueError, match=says):
         parse_live(payload)
+
+
+def test_the_recorder_moves_an_unfinished_run_on_and_never_changes_a_final_state_back(web, patient_id,
+                                                                                      routine_id) -> None:
+    from rehap_webapp.db.models import Run, RunRecord
+    from rehap_webapp.recorder import RunRecorder, _Job
+
+    def run(job_id: str, state: str, reason: str | None = None) -> int:
+        with web.app.state.db.sessions() as session:
+            row = Run(job_id=job_id, device_id="rig-1", patient_id=patient_id, routine_id=routine_id,
+                      routine_version=1, controller="paper", limits={}, state=state, reason=reason, progress=0.25,
+                      planned_s=2.0, segments_total=1, created_by="t", created_s=1.0, gaps=[])
+            session.add(row)
+            session.commit()
+            return row.id
+
+    def progress(seq: int, job_id: str, state: str, value: float):
+        return parse_live(JobProgress(device_id="rig-1", seq=seq, job_id=job_id, state=state, progress=value,
+                                      elapsed_s=1.0, remaining_s=1.0, total_s=2.0).model_dump_json().encode())
+
+    def transition(seq: int, job_id: str, current: str, reason: str):
+        return parse_live(JobTransitionEvent(device_id="rig-1", seq=seq, job_id=job_id, previous="running",
+                                             current=current, reason=reason).model_dump_json().encode())
+
+    going, ended = run("job-a", "running"), run("job-b", "cancelled", "cancelled by the therapist")
+    recorder = RunRecorder(web.app.state.db)
+    recorder._jobs.update({("rig-1", "job-a"): _Job("rig-1", going), ("rig-1", "job-b"): _Job("rig-1", ended)})
+    recorder._write([progress(1, "job-a", "running", 0.5), progress(2, "job-b", "running", 0.9)])
+    recorder._write([transition(3, "job-a", "failed", "fault 3"), transition(4, "job-b", "failed", "fault 4"),
+                     progress(2, "job-b", "running", 0.9)])  # an already stored seq is skipped
+    with web.app.state.db.sessions() as session:
+        a, b = session.get(Run, going), session.get(Run, ended)
+        stored = sorted(session.query(RunRecord.run_id, RunRecord.seq).all())
+    assert (a.state, a.progress, a.reason, a.ended_s is not None) == ("failed", 0.5, "fault 3", True)
+    assert (b.state, b.progress, b.reason, b.ended_s) == ("cancelled", 0.25, "fault 4", None)
+    assert stored == [(going, 1), (going, 3), (ended, 2), (ended, 4)]

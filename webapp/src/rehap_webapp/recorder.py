@@ -24,9 +24,10 @@ import logging
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any, Callable
 
-from sqlalchemy import func, or_, select, update
+from sqlalchemy import and_, bindparam, func, or_, select, update
 
 from rehap_gateway.api.client import GatewayClient
 from rehap_gateway.api.models import TERMINAL_JOB_STATES, HistoryQuery, JobProgress
@@ -59,7 +60,23 @@ class _Starting:
 
 
 _NO_LINK = {"reference_deg": None, "position_deg": None, "velocity_deg_s": None}
-_INSERT_RECORDS = RunRecord.__table__.insert()  # Core, one executemany: the ORM's bulk path costs more a row
+# Core statements on the transaction's connection, one executemany each: through the ORM session
+# every batch paid its bulk-insert path and, per run, an ORM update (~1 ms each)
+_RECORDS, _RUNS = RunRecord.__table__, Run.__table__
+_INSERT_RECORDS = _RECORDS.insert()
+
+
+_FINAL = or_(*(_RUNS.c.state == s for s in sorted(TERMINAL_JOB_STATES)))  # plain binds: no IN list to expand per batch
+_NOT_FINAL = and_(*(_RUNS.c.state != s for s in sorted(TERMINAL_JOB_STATES)))
+#: a run already in a final state keeps it: only a later reason is taken
+_SET_FINAL_REASON = update(_RUNS).where(_RUNS.c.id == bindparam("run_key"), _FINAL).values(reason=bindparam("new_reason"))
+
+
+@lru_cache(maxsize=None)
+def _update_unfinished_runs(columns: tuple[str, ...]) -> Any:
+    """UPDATE runs SET these columns WHERE id = :run_key and it is not final, for an executemany."""
+    return (update(_RUNS).where(_RUNS.c.id == bindparam("run_key"), _NOT_FINAL)
+            .values({c: bindparam(f"new_{c}") for c in columns}))
 
 
 def _row(run_id: int, record: GatewayRecord) -> dict[str, Any]:
@@ -367,19 +384,19 @@ class RunRecorder:
                         for job in self._jobs.values() if job.device_id == device_id]
         if rows or gap_runs:
             with self.db.transaction() as session:
+                connection = session.connection()
                 if rows:
-                    session.execute(_INSERT_RECORDS, rows)
-                if changes:
-                    states = dict(session.execute(select(Run.id, Run.state).where(Run.id.in_(changes))).all())
-                    for run_id, change in changes.items():
-                        if run_id not in states:
-                            continue
-                        if states[run_id] in TERMINAL_JOB_STATES:  # a final state is never changed back
-                            change.pop("state", None)
-                            change.pop("ended_s", None)
-                            change.pop("progress", None)
-                        if change:
-                            session.execute(update(Run).where(Run.id == run_id).values(**change))
+                    connection.execute(_INSERT_RECORDS, rows)
+                by_columns: dict[tuple[str, ...], list[dict[str, Any]]] = {}
+                for run_id, change in changes.items():
+                    by_columns.setdefault(tuple(sorted(change)), []).append(
+                        {"run_key": run_id, **{f"new_{c}": v for c, v in change.items()}})
+                reasons = [{"run_key": run_id, "new_reason": change["reason"]}
+                           for run_id, change in changes.items() if "reason" in change]
+                if reasons:  # before the final state is set below: only runs that were final already
+                    connection.execute(_SET_FINAL_REASON, reasons)
+                for columns, params in by_columns.items():
+                    connection.execute(_update_unfinished_runs(columns), params)
                 for run_id, first, last in gap_runs:
                     run = session.get(Run, run_id)
                     if run is not None and run.state not in TERMINAL_JOB_STATES:
