@@ -321,7 +321,7 @@ def _wait_ready(proc: subprocess.Popen, what: str) -> None:
 
 GOAL_P99_MS = 2.0
 GOAL_CPU_PERCENT = 5.0
-REAL_SOURCE = "{root}/build/device/rehap-sim --tcp 127.0.0.1:{source_port}"
+REAL_SOURCE = "{sim} --tcp 127.0.0.1:{source_port}"  # {sim}: $REHAP_SIM, else build/device/rehap-sim
 REAL_GATEWAY = ("{python} -m rehap_gateway.cli gateway --serial socket://127.0.0.1:{source_port} --device-id bench "
                 "--listen tcp/127.0.0.1:{zenoh_port} --db {tmp}/bench-gateway.db")
 
@@ -338,7 +338,8 @@ def run_once(args: argparse.Namespace) -> dict:
     procs: list[subprocess.Popen] = []
     with tempfile.TemporaryDirectory() as tmp:
         subst = {"zenoh_port": zenoh_port, "source_port": source_port, "tmp": tmp, "python": sys.executable,
-                 "root": str(Path(__file__).resolve().parents[2])}
+                 "root": str(Path(__file__).resolve().parents[2]),
+                 "sim": os.environ.get("REHAP_SIM") or str(Path(__file__).resolve().parents[2] / "build/device/rehap-sim")}
         source_cmd = REAL_SOURCE if args.real and not args.source_cmd else args.source_cmd
         gateway_cmd = REAL_GATEWAY if args.real and not args.gateway_cmd else args.gateway_cmd
         source_cmd = source_cmd and source_cmd.format(**subst)
@@ -421,7 +422,7 @@ def main() -> int:
     parser.add_argument("--duration-s", type=float, default=20.0)
     parser.add_argument("--runs", type=int, default=1, help="repeat the measurement (a summary follows)")
     parser.add_argument("--real", action="store_true",
-                        help="rehap-sim (build/device) as the source and the real `rehap gateway` process")
+                        help="rehap-sim ($REHAP_SIM, else build/device) as the source and the real `rehap gateway` process")
     parser.add_argument("--gateway-cmd", help="run this instead of the built-in gateway ({zenoh_port}, {source_port}, {tmp})")
     parser.add_argument("--source-cmd", help="run this instead of the synthetic source ({source_port})")
     parser.add_argument("--json", action="store_true", help="print the results as JSON only")
