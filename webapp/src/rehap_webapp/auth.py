@@ -34,7 +34,7 @@ from argon2.exceptions import InvalidHashError, VerificationError
 from fastapi import HTTPException, WebSocketException, status
 from starlette.requests import HTTPConnection
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, joinedload
 
 from .db.models import ROLES, ApiToken, User, WebSession
 
@@ -127,7 +127,8 @@ def authenticate(request: HTTPConnection, db: Session) -> Principal | None:
     cookie = request.cookies.get(SESSION_COOKIE)
     if not cookie:
         return None
-    session = db.scalar(select(WebSession).where(WebSession.secret_hash == hash_secret(cookie)))
+    session = db.scalar(select(WebSession).options(joinedload(WebSession.user))  # one query, every request
+                        .where(WebSession.secret_hash == hash_secret(cookie)))
     if session is None or session.expires_s < now or session.user.disabled:
         return None
     return Principal(name=session.user.username, role=session.user.role, via="session", user_id=session.user_id,
