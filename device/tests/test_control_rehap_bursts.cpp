@@ -110,13 +110,15 @@ TEST(RehapPidBursts, LearntBreakawayStartsTheNextBurstJustBelowIt) {
 }
 
 // A weaker motor than assumed: the knee needs 0.95 of a 0.7 feed-forward.
-// The later bursts reach it quickly too, inside the stall monitor's 200 ms
-// (80 periods); at the slew limit alone 0.95 takes 48 periods, and the
-// breakaway ramp from the feed-forward 100 more.
+// The first burst slews to the feed-forward (35 periods) and, nothing learnt
+// yet, ramps the rest at first_breakaway_rate (2 duty/s: 50 periods; at the
+// learnt-case 0.6 duty/s it would be 167). The later bursts reach it within
+// the stall monitor's 200 ms (80 periods) too.
 TEST(RehapPidBursts, AWeakMotorIsPushedToWhatItTookWithoutASlowRamp) {
   const std::vector<Burst> bursts = bursts_against(0.95f);
   ASSERT_GE(bursts.size(), 3u);
-  EXPECT_GT(bursts[0].periods_to_move, 80);
+  const RehapPid::Config c = RehapPid::tibia_defaults();
+  EXPECT_LE(bursts[0].periods_to_move, 35 + static_cast<int>(std::ceil(0.25f / (c.first_breakaway_rate_duty_s * kDt))) + 5);
   for (size_t k = 1; k < bursts.size(); ++k) {
     SCOPED_TRACE(k);
     EXPECT_LE(bursts[k].periods_to_move, periods_for_a_later_burst(0.95f));
@@ -136,4 +138,19 @@ TEST(RehapPidBursts, FemurAheadOfASlowReferenceWaitsForIt) {
   };
   EXPECT_FLOAT_EQ(output_after(0.5f), 0.0f);
   EXPECT_LT(output_after(1.5f), 0.0f);
+}
+
+// The knee's bursts start on the error burst_lead_s ahead: level with a
+// reference moving away at 1.5 deg/s it starts pushing at once (0.15 deg
+// of lead), where a still reference leaves it resting.
+TEST(RehapPidBursts, KneeBurstsStartOnTheErrorAhead) {
+  auto output_after = [](float reference_deg_s) {
+    RehapPid pid(RehapPid::tibia_defaults());
+    pid.set_leg(LegModel::from_patient(1.65f, 60.0f));
+    float duty = 0.0f;
+    for (int i = 0; i < 4; ++i) duty = pid.update(sample(90.0f, reference_deg_s, 90.0f, 90.0f), kDt);
+    return duty;
+  };
+  EXPECT_FLOAT_EQ(output_after(0.0f), 0.0f);
+  EXPECT_LT(output_after(-1.5f), 0.0f);
 }

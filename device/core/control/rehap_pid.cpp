@@ -44,14 +44,18 @@ RehapPid::Config RehapPid::femur_defaults() {
   c.deadzone_duty = 0.04f;
   c.deadzone_ramp_duty = 0.02f;
   c.hold_band_deg = 0.1f;
-  // Ahead of the reference by up to 1 deg the femur waits for it: bursting
-  // back (0.34 deg ahead after a lifting burst, 80 kg) shoved the knee's worm
-  // loose while it lowered, and the knee overspeeded (combined, 5.1 s).
+  // Ahead of a slowly moving reference by up to 1 deg a link waits for it:
+  // the femur bursting back (0.34 deg ahead after a lifting burst, 80 kg)
+  // shoved the knee's worm loose while it lowered, and the knee overspeeded
+  // (combined, 5.1 s); the knee bursting back lifted a shank its weak motor
+  // (x 0.7) could hardly lift, and stalled.
   c.ahead_band_deg = 1.0f;
+  c.burst_lead_s = 0.0f;
   c.creep_speed_deg_s = 3.0f;
   c.creep_min_duty = 0.25f;
   c.catch_speed_deg_s = 5.0f;
   c.breakaway_rate_duty_s = 1.5f;
+  c.first_breakaway_rate_duty_s = 1.5f;
   c.race_margin_deg_s = 4.0f;
   c.stuck_time_s = 0.04f;
   c.stuck_travel_deg = 0.2f;
@@ -82,9 +86,16 @@ RehapPid::Config RehapPid::tibia_defaults() {
   c.creep_min_duty = 0.0f;
   c.stuck_travel_deg = 0.0f;
   c.max_release_duty_s = 40.0f;
-  c.ahead_band_deg = 0.3f;
   c.catch_speed_deg_s = 7.0f;
   c.breakaway_rate_duty_s = 0.6f;  // 1 % of duty is 3 deg/s on the direct-drive knee
+  // Before anything was learnt for a direction of the load, 2 duty/s: a
+  // motor 30 % weaker than assumed needs 43 % more than the feed-forward,
+  // and at 0.6 duty/s the first lift of combined's third move stalled.
+  c.first_breakaway_rate_duty_s = 2.0f;
+  // The knee near its limit takes 100-150 ms to break loose and count again
+  // (slew, then a slow start): bursts start and end 0.1 s of reference
+  // travel early, so it moves before the stall monitor's window runs out.
+  c.burst_lead_s = 0.1f;
   c.gravity_lower_gain = 0.05f;
   c.gravity_lower_breakaway_gain = 0.15f;
   c.coulomb_duty = 0.046f;
@@ -114,6 +125,7 @@ void RehapPid::configure(const Config& config) {
   const float dt = config.nominal_dt_s;
   ki_dt_ = config.ki_per_deg_s * dt;
   breakaway_step_ = config.breakaway_rate_duty_s * dt;
+  first_breakaway_step_ = config.first_breakaway_rate_duty_s * dt;
   race_bleed_step_ = config.race_bleed_duty_s * dt;
   race_bleed_lifting_step_ = config.race_bleed_lifting_duty_s * dt;
   rise_step_ = config.max_slew_duty_s * dt;
@@ -289,17 +301,22 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
     stopped_travel_deg_ += abs_f(sample.reference_deg_s) * dt_s;
   }
   const bool at_rest = periods_since_count_ >= stuck_periods_;
+  // Bursts start and end on the error burst_lead_s ahead: a heavy link takes
+  // that long to break loose again, and the stall monitor's window counts
+  // from the first push.
+  const float lead_error_deg =
+      creeping && !is_zero(config_.burst_lead_s) ? error_deg + sample.reference_deg_s * config_.burst_lead_s : error_deg;
   if (!creeping) {
     catching_ = false;
   } else if (catching_) {
-    if (sign_f(error_deg) != catch_sign_) catching_ = false;  // crossed (or reached) it
-  } else if (!lt_f(abs_f(error_deg), config_.hold_band_deg) &&
+    if (sign_f(lead_error_deg) != catch_sign_) catching_ = false;  // crossed (or reached) it
+  } else if (!lt_f(abs_f(lead_error_deg), config_.hold_band_deg) &&
              // Ahead of a (slowly) moving reference: it comes to the link;
              // bursting back would only start a limit cycle.
-             !(sign_f(error_deg) * sign_f(sample.reference_deg_s) < 0.0f &&
-               lt_f(abs_f(error_deg), config_.ahead_band_deg))) {
+             !(sign_f(lead_error_deg) * sign_f(sample.reference_deg_s) < 0.0f &&
+               lt_f(abs_f(lead_error_deg), config_.ahead_band_deg))) {
     catching_ = true;
-    catch_sign_ = sign_f(error_deg);
+    catch_sign_ = sign_f(lead_error_deg);
     broke_loose_ = false;
     burst_fresh_ = true;
     burst_start_deg_ = sample.measured_deg;
@@ -372,7 +389,12 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
       if (burst_fresh_ && at_rest) {
         candidate_integral = restart(candidate_integral, feedforward_, catch_sign_, true);
       } else if (!slewing_ && at_rest) {
-        candidate_integral += catch_sign_ * breakaway_step;
+        // Nothing learnt yet for this direction of the load: the model may be
+        // far off (a motor 30 % weaker needs 43 % more), so ramp faster.
+        const bool learnt = is_positive(breakaway_ratio_[lowering_ ? 1 : 0]);
+        candidate_integral += catch_sign_ * (learnt ? breakaway_step
+                                                    : (nominal ? first_breakaway_step_
+                                                               : config_.first_breakaway_rate_duty_s * dt_s));
         candidate_integral = restart(candidate_integral, feedforward_, catch_sign_, false);
       }
       burst_fresh_ = false;

@@ -120,7 +120,9 @@ class RehapPid final : public Controller {
     float creep_speed_deg_s;
     float creep_min_duty;  // ... if it needs at least this duty to move (0: always)
     float catch_speed_deg_s;
+    float burst_lead_s;  // bursts start and end on the error this far ahead (reference speed x this)
     float breakaway_rate_duty_s;
+    float first_breakaway_rate_duty_s;  // ... in a burst before anything was learnt for that load direction
     float race_margin_deg_s;  // faster than commanded by this: bleed the integral
     float race_bleed_duty_s;  // ... at this rate (lowering)
     float race_bleed_lifting_duty_s;  // ... lifting (the worm stops a link that loses its drive)
@@ -208,6 +210,7 @@ class RehapPid final : public Controller {
   // Per nominal period (configure()).
   float ki_dt_ = 0.0f;
   float breakaway_step_ = 0.0f;
+  float first_breakaway_step_ = 0.0f;
   float race_bleed_step_ = 0.0f;
   float race_bleed_lifting_step_ = 0.0f;
   float rise_step_ = 0.0f;
