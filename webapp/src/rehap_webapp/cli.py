@@ -70,7 +70,7 @@ def run_web(args: argparse.Namespace) -> int:
     port = listener.getsockname()[1]
     print(f"rehap web: http://{settings.host}:{port}/", flush=True)
     # no permessage-deflate: compressing every /api/live message (~0.5 kB of state, 10-20 a second
-    # per socket) was most of the event loop's time for the sockets; the bytes saved do not matter
+    # per socket) was a quarter of the event loop's time sending them; the bytes saved do not matter
     server = uvicorn.Server(uvicorn.Config(app, log_level="warning", access_log=False, ws="websockets-sansio",
                                            ws_per_message_deflate=False, lifespan="on"))
     server.run(sockets=[listener])
