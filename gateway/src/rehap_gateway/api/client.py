@@ -298,6 +298,9 @@ class Follower:
         self.silences = 0  # times the live stream was silent for silence_s and history was asked
         self.gaps: list[tuple[int, int]] = []
         self._subscribers: list[Any] = []
+        self._pending: dict[int, _Pending] = {}  # live records taken, by seq, not yet delivered
+        self._collected = 0.0  # when _collect last ran
+        self._heard = 0.0  # when anything last arrived, or history was asked in a silence
         self._stop = threading.Event()
         self._subscription: Subscription | None = None
         self._thread = threading.Thread(target=self._run, name=f"rehap-follow-{client.device_id}", daemon=True)
@@ -333,6 +336,17 @@ class Follower:
                     log.exception("follow tap failed")
         return taken
 
+    def _collect(self) -> bool:
+        """Takes what arrived into the pending records; True if anything did. Also called between
+        history records, so a long backfill neither freezes the tap's live view nor overflows a ring."""
+        self._collected = now = time.monotonic()
+        arrived = self._take()
+        for record in arrived:
+            self._pending.setdefault(record.seq, _Pending(record, now))
+        if arrived:
+            self._heard = now
+        return bool(arrived)
+
     # ------------------------------------------------------------------ worker
 
     def _deliver(self, record: Any, live: bool) -> None:
@@ -350,6 +364,8 @@ class Follower:
             for record in self.client.iter_history(after_seq, until_seq=until_seq, **fields):
                 if self._stop.is_set():
                     break
+                if time.monotonic() - self._collected >= self.POLL_S:
+                    self._collect()
                 if self.next_seq is not None and record.seq < self.next_seq:
                     continue
                 if self.next_seq is not None and record.seq > self.next_seq:
@@ -366,15 +382,12 @@ class Follower:
             self.on_gap(first, last)
 
     def _run(self) -> None:
-        pending: dict[int, _Pending] = {}
+        pending = self._pending
         first = None
         deadline = time.monotonic() + self.first_message_timeout_s
         while not self._stop.is_set():
-            arrived = self._take()
-            if arrived:
-                first, now = arrived[0], time.monotonic()
-                for record in arrived[1:]:
-                    pending.setdefault(record.seq, _Pending(record, now))
+            if self._collect():
+                first = pending.pop(min(pending)).record  # the oldest: what came before it is backfilled
                 break
             if time.monotonic() >= deadline:
                 break
@@ -399,14 +412,10 @@ class Follower:
                 if self.next_seq is not None and self.next_seq < first.seq:
                     self._gap(self.next_seq, first.seq - 1)
             self.next_seq = first.seq if self.next_seq is None or self.next_seq < first.seq else self.next_seq
-        heard = time.monotonic()  # the last time anything arrived, or history was asked
+        self._heard = time.monotonic()
         while not self._stop.wait(self.POLL_S):
-            arrived = self._take()
+            self._collect()
             now = time.monotonic()
-            if arrived:
-                heard = now
-            for record in arrived:
-                pending.setdefault(record.seq, _Pending(record, now))
             if self.next_seq is None and pending:
                 self.next_seq = min(pending)
             if self.next_seq is None:
@@ -422,10 +431,10 @@ class Follower:
                     if self.next_seq < oldest:
                         self._gap(self.next_seq, oldest - 1)
                         self.next_seq = oldest
-            elif now - heard >= self.silence_s:
+            elif now - self._heard >= self.silence_s:
                 # Silent while the gateway is present: its publications may have stopped reaching
                 # us (no later record will ever show the hole), so ask what it recorded since.
-                heard = now
+                self._heard = now
                 self.silences += 1
                 self.refilled += self._fetch(self.next_seq - 1, None)
 
