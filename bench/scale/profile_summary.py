@@ -15,8 +15,8 @@ from pathlib import Path
 
 PARTS = [
     ("recorder: database writes", ("RunRecorder._writer",)),
+    ("recorder: follow() take and parse", ("Follower._take", "parse_live")),
     ("recorder: follow() ordering and backfill", ("Follower._run",)),
-    ("Zenoh callbacks: parse records", ("on_sample", "_parser")),
     ("live push: /api/live sends", ("send_loop", "_fan_out", "LiveHub")),
     ("REST endpoints (threads)", ("_run_sync_endpoint", "run_endpoint_function", "WorkerThread.run")),
     ("HTTP/ASGI on the event loop", ("run_asgi", "RequestResponseCycle", "h11_impl", "websockets_sansio")),
