@@ -91,29 +91,31 @@ int periods_for_a_later_burst(float breakaway) {
 
 }  // namespace
 
-// The first burst slews up towards the feed-forward (nothing learnt yet,
-// 0.02 per period: 25 periods to 0.5) and breaks the knee loose at 0.5;
+// The first burst (nothing learnt yet) rises at the release rate towards
+// first_preload_fraction of the 0.7 feed-forward (0.1 per period, where the
+// slew limit alone takes 25 periods to 0.5) and breaks the knee loose at 0.5;
 // every later burst starts just below what the knee took (the learnt
-// breakaway floors and caps it), and never pushes towards the
-// feed-forward's 0.7.
+// breakaway floors and caps it), and never pushes towards the feed-forward.
 TEST(RehapPidBursts, LearntBreakawayStartsTheNextBurstJustBelowIt) {
   const std::vector<Burst> bursts = bursts_against(0.5f);
   ASSERT_GE(bursts.size(), 3u);
-  EXPECT_GE(bursts[0].periods_to_move, 24);
+  EXPECT_LE(bursts[0].periods_to_move, 6);
   for (size_t k = 1; k < bursts.size(); ++k) {
     SCOPED_TRACE(k);
     EXPECT_LE(bursts[k].periods_to_move, periods_for_a_later_burst(0.5f));
     // 0.1 per period while the worm holds (the slew limit alone: 0.12).
     EXPECT_GE(bursts[k].after_six_periods, 0.5f - RehapPid::tibia_defaults().restart_margin_duty - 0.02f);
-    EXPECT_LE(bursts[k].peak_before_moving, 0.5f + 0.01f);
+    // Never more than what broke it loose the first time (the release rate
+    // steps 0.1 per period, so that may be up to 0.1 above 0.5).
+    EXPECT_LE(bursts[k].peak_before_moving, bursts[0].peak_before_moving + 0.01f);
   }
 }
 
 // A weaker motor than assumed: the knee needs 0.95 of a 0.7 feed-forward.
-// The first burst slews to the feed-forward (35 periods) and, nothing learnt
-// yet, ramps the rest at first_breakaway_rate (2 duty/s: 50 periods; at the
-// learnt-case 0.6 duty/s it would be 167). The later bursts reach it within
-// the stall monitor's 200 ms (80 periods) too.
+// The first burst reaches the feed-forward within 35 periods and, nothing
+// learnt yet, ramps the rest at first_breakaway_rate (2 duty/s: 50 periods;
+// at the learnt-case 0.6 duty/s it would be 167). The later bursts reach it
+// within the stall monitor's 200 ms (80 periods) too.
 TEST(RehapPidBursts, AWeakMotorIsPushedToWhatItTookWithoutASlowRamp) {
   const std::vector<Burst> bursts = bursts_against(0.95f);
   ASSERT_GE(bursts.size(), 3u);

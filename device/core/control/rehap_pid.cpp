@@ -56,6 +56,7 @@ RehapPid::Config RehapPid::femur_defaults() {
   c.catch_speed_deg_s = 5.0f;
   c.breakaway_rate_duty_s = 1.5f;
   c.first_breakaway_rate_duty_s = 1.5f;
+  c.first_preload_fraction = 0.0f;
   c.race_margin_deg_s = 4.0f;
   c.stuck_time_s = 0.04f;
   c.stuck_travel_deg = 0.2f;
@@ -92,6 +93,12 @@ RehapPid::Config RehapPid::tibia_defaults() {
   // motor 30 % weaker than assumed needs 43 % more than the feed-forward,
   // and at 0.6 duty/s the first lift of combined's third move stalled.
   c.first_breakaway_rate_duty_s = 2.0f;
+  // ... and the drive rises at the release rate to 0.8 of the feed-forward
+  // first: at the slew limit alone the 75 kg knee, lifting the level shank
+  // (0.86 duty) in a 0.5 deg move, took 110 ms to get there and stalled.
+  // 0.8 of what holds the leg does not move it with a motor up to 25 %
+  // stronger than assumed; the sweep's 30 % stronger one starts gently.
+  c.first_preload_fraction = 0.8f;
   // The knee near its limit takes 100-150 ms to break loose and count again
   // (slew, then a slow start): bursts start and end 0.1 s of reference
   // travel early, so it moves before the stall monitor's window runs out.
@@ -155,6 +162,7 @@ void RehapPid::reset() {
   slewing_ = false;
   periods_since_count_ = kMaxPeriodsSinceCount;
   last_interval_periods_ = kMaxPeriodsSinceCount;
+  measured_ = false;
   stopped_travel_deg_ = 0.0f;
   speed_deg_s_ = 0.0f;
   last_step_deg_ = 0.0f;
@@ -232,6 +240,13 @@ float RehapPid::compensate_deadzone(float u) const {
 void RehapPid::estimate_speed(float measured_deg, float dt_s) {
   counted_from_rest_ = false;
   if (periods_since_count_ < kMaxPeriodsSinceCount) ++periods_since_count_;
+  if (!measured_) {
+    // The first sample after reset() is where the link is, not a count
+    // (it would read as a step from wherever the last run ended).
+    measured_ = true;
+    last_measured_deg_ = measured_deg;
+    return;
+  }
   if (!(measured_deg == last_measured_deg_)) {
     last_step_deg_ = measured_deg - last_measured_deg_;
     last_measured_deg_ = measured_deg;
@@ -385,7 +400,13 @@ float RehapPid::update(const JointSample& sample, float dt_s) {
       // integral never runs ahead of what the motor has been given.
       // Only a link at rest is held by its worm: one that moves (the wrong
       // way: pushed, dragged) is not helped by pushing harder.
-      preload_duty_ = at_rest ? restart_level() : 0.0f;
+      // Nothing learnt yet, lifting: up to first_preload_fraction of the
+      // feed-forward, which holds the leg (a motor up to 1 / fraction times
+      // stronger than assumed still does not move it).
+      preload_duty_ = !at_rest ? 0.0f
+                      : is_positive(breakaway_ratio_[lowering_ ? 1 : 0]) || lowering_
+                          ? restart_level()
+                          : config_.first_preload_fraction * abs_f(feedforward_);
       if (burst_fresh_ && at_rest) {
         candidate_integral = restart(candidate_integral, feedforward_, catch_sign_, true);
       } else if (!slewing_ && at_rest) {

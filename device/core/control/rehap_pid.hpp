@@ -123,6 +123,7 @@ class RehapPid final : public Controller {
     float burst_lead_s;  // bursts start and end on the error this far ahead (reference speed x this)
     float breakaway_rate_duty_s;
     float first_breakaway_rate_duty_s;  // ... in a burst before anything was learnt for that load direction
+    float first_preload_fraction;  // ... lifting, the drive rises fast to this times the feed-forward (0: off)
     float race_margin_deg_s;  // faster than commanded by this: bleed the integral
     float race_bleed_duty_s;  // ... at this rate (lowering)
     float race_bleed_lifting_duty_s;  // ... lifting (the worm stops a link that loses its drive)
@@ -233,6 +234,7 @@ class RehapPid final : public Controller {
   bool lowering_ = false;
   bool racing_ = false;
   float last_measured_deg_ = 0.0f;
+  bool measured_ = false;  // last_measured_deg_ holds a sample of this run
   float burst_start_deg_ = 0.0f;
 };
 
