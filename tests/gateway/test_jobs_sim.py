@@ -17,14 +17,7 @@ from rehap_gateway.api import models as api
 from rehap_gateway.protocol import DeviceState
 
 
-REHAP_STALLS = pytest.mark.xfail(
-    strict=False,
-    reason="issue 4, open: on this routine's slow 1-degree moves the 'rehap' controller's knee creep bursts "
-           "still trip the stall monitor on the simulated 75 kg leg (bench/tracking shows the same misses)",
-)
-
-
-@pytest.mark.parametrize("controller", ["paper", pytest.param("rehap", marks=REHAP_STALLS)])
+@pytest.mark.parametrize("controller", ["paper", "rehap"])
 def test_a_routine_runs_to_completion_with_progress_from_0_to_100_percent(sim, controller):
     async def main():
         async with gateway(sim.url) as service:
