@@ -16,6 +16,10 @@
 
 namespace {
 
+// Each device costs two descriptors (a TCP listener and its client, or a
+// pty's two ends): far below the usual 1024 limit.
+constexpr uint64_t kMaxDevices = 256;
+
 const char* kUsage =
     "usage: rehap-sim (--pty | --tcp [HOST:]PORT) [options]      real time, serving the protocol\n"
     "       rehap-sim --batch SCENARIO.json [--csv FILE] [options] lockstep, one JSON result\n"
@@ -24,12 +28,15 @@ const char* kUsage =
     "  --set NAME=VALUE      override one plant parameter (repeatable)\n"
     "  --height-m H          patient's height (real time; batch: overrides the scenario)\n"
     "  --weight-kg M         patient's weight\n"
-    "  --seed N              random seed (noise; batch: overrides the scenario's)\n"
-    "  --boot-id N           boot id reported by identify (default: random)\n"
+    "  --seed N              random seed (noise; batch: overrides the scenario's); device i: N + i\n"
+    "  --boot-id N           boot id reported by identify (default: random); device i (from 0) reports N + i\n"
+    "  --devices N           real time: N independent devices in this one process, each its own pty or TCP\n"
+    "                        listener (PORT 0: a free one each, else PORT + i), printed one line each, in order\n"
     "  --noise RATE          serial noise per byte, both directions (real time)\n"
     "  --speed X             simulated seconds per wall second (real time; default 1)\n"
     "  --duration S          stop after S simulated seconds (real time; default: until SIGINT/SIGTERM)\n"
-    "  --faults FILE         real time: fault injections by simulated time (a JSON array, as a scenario's \"faults\")\n"
+    "  --faults FILE         real time, one device: fault injections by simulated time (a JSON array, as a\n"
+    "                        scenario's \"faults\")\n"
     "  --csv FILE            batch: write the time series\n";
 
 [[noreturn]] void usage_error(const std::string& what) {
@@ -70,6 +77,7 @@ int main(int argc, char** argv) {
   double height_m = -1.0;
   double weight_kg = -1.0;
   bool have_boot_id = false;
+  bool have_devices = false;
   std::string faults_path;
 
   for (int i = 1; i < argc; ++i) {
@@ -123,6 +131,13 @@ int main(int argc, char** argv) {
       if (!(rt.speed > 0.0)) usage_error("--speed must be positive");
     } else if (a == "--duration") {
       rt.duration_s = to_double(a, value());
+    } else if (a == "--devices") {
+      const uint64_t n = to_uint(a, value());
+      if (n < 1 || n > kMaxDevices) {
+        usage_error("--devices needs 1.." + std::to_string(kMaxDevices) + ", got " + std::to_string(n));
+      }
+      rt.devices = static_cast<size_t>(n);
+      have_devices = true;
     } else if (a == "--faults") {
       faults_path = value();
     } else {
@@ -133,6 +148,7 @@ int main(int argc, char** argv) {
   try {
     if (!batch_path.empty()) {
       if (rt.pty || rt.tcp) usage_error("--batch runs alone: no --pty or --tcp");
+      if (have_devices) usage_error("--devices is for real time: a batch runs one scenario on one device");
       if (!faults_path.empty()) usage_error("--faults is for real time: a batch scenario has its own \"faults\"");
       std::ifstream in(batch_path);
       if (!in) throw std::runtime_error("cannot read " + batch_path);
@@ -155,13 +171,19 @@ int main(int argc, char** argv) {
     rehap::sim::apply_overrides(params, overrides);
     rehap::sim::validate(params);
     if (!faults_path.empty()) {
+      if (rt.devices > 1) {
+        usage_error("--faults with --devices " + std::to_string(rt.devices) +
+                    ": a fault schedule is for one device; run the device with faults in a rehap-sim of its own");
+      }
       std::ifstream in(faults_path);
       if (!in) throw std::runtime_error("cannot read " + faults_path);
       rt.faults = rehap::sim::parse_fault_schedule(nlohmann::json::parse(in), false);
     }
     if (!have_boot_id) {
+      // Random, and so that none of the devices' boot ids (base + i) is 0.
       std::random_device rd;
-      rt.boot_id = rd() ^ (rd() << 16);
+      const uint32_t room = UINT32_MAX - static_cast<uint32_t>(rt.devices - 1);
+      rt.boot_id = static_cast<uint32_t>(rd() ^ (rd() << 16)) % room;
       if (rt.boot_id == 0) rt.boot_id = 1;
     }
     return rehap::sim::run_realtime(params, rt);

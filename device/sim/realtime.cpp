@@ -1,16 +1,20 @@
 // rehap-sim's console mode; see realtime.hpp.
 //
-// One loop, one thread. It sleeps until the next moment something can
-// happen: a byte from the host (poll wakes), the device's next comm task
+// One loop, one thread, for every device the process serves (--devices N;
+// one is just N = 1). It sleeps until the next moment something can happen
+// to any of them: a byte from a host (poll wakes), a device's next comm task
 // release (the only place the firmware writes to the serial line, so the
 // only time output can appear), a scheduled fault, the end of --duration or
-// a stop signal. On waking the machine is advanced to the wall clock — in
+// a stop signal. On waking every machine is advanced to the wall clock — in
 // lockstep with the device's own task releases, so its schedule is exact
-// whatever the host machine's jitter — and the bytes are pumped between the
-// serial line and the pseudo-terminal or the TCP client. A host byte thus
-// waits in the device's receive buffer for the next comm release, as on the
-// Due. With no TCP client nobody can read the output, so the loop only
-// wakes every kUnreadSliceUs to keep the simulated time near the wall.
+// whatever the host machine's jitter — and the bytes are pumped between each
+// serial line and its pseudo-terminal or TCP client. A host byte thus waits
+// in the device's receive buffer for the next comm release, as on the Due.
+// With no TCP client nobody can read a device's output, so for it the loop
+// only wakes every kUnreadSliceUs to keep the simulated time near the wall.
+// The devices start together, so their comm releases share one 2 ms grid
+// and the wake-ups do not grow with N. Nothing is shared between devices
+// but the loop and the clock: each has its own rig, line, noise and faults.
 #include "realtime.hpp"
 
 #include <arpa/inet.h>
@@ -31,6 +35,7 @@
 #include <cstdio>
 #include <cstring>
 #include <limits>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -49,6 +54,8 @@ void set_nonblocking(int fd) { fcntl(fd, F_SETFL, fcntl(fd, F_GETFL) | O_NONBLOC
 // The serial line's far end: a pty master or the current TCP client.
 class Port {
  public:
+  // `tag` names the device in messages ("" when the process serves one).
+  explicit Port(std::string tag) : tag_(std::move(tag)) {}
   virtual ~Port() = default;
   virtual void accept_clients() {}
   // Reads what the host sent (nonblocking). Returns bytes, 0 if none.
@@ -60,15 +67,20 @@ class Port {
   virtual void write(const uint8_t* data, size_t length) = 0;
   virtual void fds(std::vector<pollfd>& out) const = 0;
   // What ppoll() said of the descriptors fds() gave, in the same order.
-  virtual void polled(const std::vector<pollfd>& fds) = 0;
+  virtual void polled(const pollfd* fds, size_t count) = 0;
   // False when nobody can be reading what the device sends (a TCP port
   // with no client); a pty cannot tell, so it always may be.
   virtual bool has_reader() const { return true; }
+  // The line printed on stdout for the host to find it: "pty PATH" or "tcp HOST:PORT".
+  virtual std::string announcement() const = 0;
+
+ protected:
+  const std::string tag_;
 };
 
 class PtyPort final : public Port {
  public:
-  PtyPort() {
+  explicit PtyPort(std::string tag) : Port(std::move(tag)) {
     char name[256] = {};
     if (openpty(&master_, &slave_, name, nullptr, nullptr) != 0) {
       throw std::runtime_error(std::string("openpty: ") + std::strerror(errno));
@@ -88,7 +100,7 @@ class PtyPort final : public Port {
     close(master_);
     close(slave_);
   }
-  const std::string& path() const { return path_; }
+  std::string announcement() const override { return "pty " + path_; }
   ssize_t read(uint8_t* out, size_t capacity) override {
     if (!readable_) return 0;
     const ssize_t n = ::read(master_, out, capacity);
@@ -105,7 +117,7 @@ class PtyPort final : public Port {
     }
   }
   void fds(std::vector<pollfd>& out) const override { out.push_back({master_, POLLIN, 0}); }
-  void polled(const std::vector<pollfd>& fds) override { readable_ = fds[0].revents != 0; }
+  void polled(const pollfd* fds, size_t) override { readable_ = fds[0].revents != 0; }
 
  private:
   bool readable_ = false;
@@ -116,7 +128,7 @@ class PtyPort final : public Port {
 
 class TcpPort final : public Port {
  public:
-  TcpPort(const std::string& host, uint16_t port) {
+  TcpPort(std::string tag, const std::string& host, uint16_t port) : Port(std::move(tag)) {
     listen_ = socket(AF_INET, SOCK_STREAM, 0);
     if (listen_ < 0) throw std::runtime_error(std::string("socket: ") + std::strerror(errno));
     int one = 1;
@@ -142,7 +154,7 @@ class TcpPort final : public Port {
     drop_client();
     close(listen_);
   }
-  const std::string& address() const { return address_; }
+  std::string announcement() const override { return "tcp " + address_; }
 
   void accept_clients() override {
     if (!listen_ready_) return;
@@ -152,7 +164,7 @@ class TcpPort final : public Port {
       if (fd < 0) return;
       if (client_ >= 0) {
         // One host at a time: a second one is turned away.
-        std::fprintf(stderr, "rehap-sim: refused a second client (one at a time)\n");
+        std::fprintf(stderr, "rehap-sim: %srefused a second client (one at a time)\n", tag_.c_str());
         close(fd);
         continue;
       }
@@ -160,7 +172,7 @@ class TcpPort final : public Port {
       set_nonblocking(client_);
       int one = 1;
       setsockopt(client_, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
-      std::fprintf(stderr, "rehap-sim: client connected\n");
+      std::fprintf(stderr, "rehap-sim: %sclient connected\n", tag_.c_str());
     }
   }
   ssize_t read(uint8_t* out, size_t capacity) override {
@@ -169,7 +181,7 @@ class TcpPort final : public Port {
     if (n > 0) return n;
     client_ready_ = false;
     if (n == 0 || (errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)) {
-      std::fprintf(stderr, "rehap-sim: client disconnected (the device keeps running)\n");
+      std::fprintf(stderr, "rehap-sim: %sclient disconnected (the device keeps running)\n", tag_.c_str());
       drop_client();
     }
     return 0;
@@ -187,9 +199,9 @@ class TcpPort final : public Port {
     out.push_back({listen_, POLLIN, 0});
     if (client_ >= 0) out.push_back({client_, POLLIN, 0});
   }
-  void polled(const std::vector<pollfd>& fds) override {
+  void polled(const pollfd* fds, size_t count) override {
     listen_ready_ = fds[0].revents != 0;
-    client_ready_ = client_ >= 0 && fds.size() > 1 && fds[1].revents != 0;
+    client_ready_ = client_ >= 0 && count > 1 && fds[1].revents != 0;
   }
   bool has_reader() const override { return client_ >= 0; }
 
@@ -292,18 +304,69 @@ uint64_t next_fault_us(const FaultSchedule& schedule, uint64_t now_us) {
   return next;
 }
 
-}  // namespace
+// One device the loop serves: its machine, the far end of its line, its
+// faults. Nothing here is shared with another device.
+struct RealtimeDevice {
+  RealtimeDevice(const PlantParams& params, uint32_t boot, uint64_t seed, std::vector<FaultInjection> faults,
+                 std::string name)
+      : rig(params, boot, seed), schedule(std::move(faults)), boot_id(boot), tag(std::move(name)) {}
+  SimRig rig;
+  FaultSchedule schedule;
+  std::unique_ptr<Port> port;
+  size_t announced = 0;  // injections already said on stderr
+  uint32_t boot_id;
+  std::string tag;  // "device K: " in messages, "" when the process serves one
+};
 
-int run_realtime(const PlantParams& params, const RealtimeOptions& options) {
+// Device `index`'s line.
+std::unique_ptr<Port> open_port(const RealtimeOptions& options, size_t index, const std::string& tag) {
+  if (options.pty) return std::make_unique<PtyPort>(tag);
+  uint16_t port = 0;
+  if (options.tcp_port != 0) {
+    const size_t wanted = options.tcp_port + index;
+    if (wanted > 65535) {
+      throw std::runtime_error("--tcp " + std::to_string(options.tcp_port) + " with --devices " +
+                               std::to_string(options.devices) + ": device " + std::to_string(index + 1) +
+                               " would need port " + std::to_string(wanted) + " (past 65535)");
+    }
+    port = static_cast<uint16_t>(wanted);
+  }
+  return std::make_unique<TcpPort>(tag, options.tcp_host, port);
+}
+
+// Up to `target_us`, stopping at every comm release (its output goes out at
+// once, as the Due's USB drains continuously, even when catching up) and at
+// every scheduled fault (applied at its exact time).
+void advance(RealtimeDevice& d, uint64_t start_us, uint64_t target_us) {
+  while (d.rig.now_us() < target_us) {
+    const uint64_t now = d.rig.now_us();
+    d.rig.run_until_us(std::min({target_us, next_comm_release_us(d.rig, start_us, now), next_fault_us(d.schedule, now)}));
+    d.schedule.step(d.rig, d.rig.now_s());
+    pump_output(d.rig, *d.port);
+  }
+  for (; d.announced < d.schedule.log().size(); ++d.announced) {
+    std::fprintf(stderr, "rehap-sim: %sinjected %s\n", d.tag.c_str(), d.schedule.log()[d.announced].dump().c_str());
+  }
+}
+
+// When the loop must next wake for this device: its next comm release if
+// someone may read its output (else a slice later), or its next fault.
+uint64_t next_wake_us(const RealtimeDevice& d, uint64_t start_us, uint64_t now_us) {
+  const uint64_t output_us = d.port->has_reader() ? next_comm_release_us(d.rig, start_us, now_us) : now_us + kUnreadSliceUs;
+  return std::min(output_us, next_fault_us(d.schedule, now_us));
+}
+
+// Installs the stop handler and blocks SIGINT/SIGTERM; returns the mask that
+// unblocks them, for ppoll(). The stop signals are taken only inside
+// ppoll(), which unblocks them atomically: one arriving while the machines
+// run is never lost to a sleep that began after the g_stop check.
+sigset_t block_stop_signals() {
   struct sigaction sa {};
   sa.sa_handler = on_signal;
   sigemptyset(&sa.sa_mask);
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
   signal(SIGPIPE, SIG_IGN);
-  // The stop signals are taken only inside ppoll(), which unblocks them
-  // atomically: one arriving while the machine runs is never lost to a
-  // sleep that began after the g_stop check.
   sigset_t stop_signals;
   sigset_t unblocked;
   sigemptyset(&stop_signals);
@@ -312,71 +375,79 @@ int run_realtime(const PlantParams& params, const RealtimeOptions& options) {
   sigprocmask(SIG_BLOCK, &stop_signals, &unblocked);
   sigdelset(&unblocked, SIGINT);
   sigdelset(&unblocked, SIGTERM);
+  return unblocked;
+}
 
-  SimRig rig(params, options.boot_id, options.seed);
-  if (options.noise_rate > 0.0) {
-    const NoisyLink::Rates r{options.noise_rate * (1.0 - options.noise_drop_fraction),
-                             options.noise_rate * options.noise_drop_fraction};
-    rig.noise().set_rx(r);
-    rig.noise().set_tx(r);
-  }
+}  // namespace
 
-  std::unique_ptr<Port> port;
-  if (options.pty) {
-    auto p = std::make_unique<PtyPort>();
-    std::printf("pty %s\n", p->path().c_str());
-    port = std::move(p);
-  } else {
-    auto p = std::make_unique<TcpPort>(options.tcp_host, options.tcp_port);
-    std::printf("tcp %s\n", p->address().c_str());
-    port = std::move(p);
+int run_realtime(const PlantParams& params, const RealtimeOptions& options) {
+  if (options.devices == 0) throw std::runtime_error("--devices must be at least 1");
+  const sigset_t unblocked = block_stop_signals();
+
+  std::vector<std::unique_ptr<RealtimeDevice>> devices;
+  for (size_t i = 0; i < options.devices; ++i) {
+    const std::string tag = options.devices > 1 ? "device " + std::to_string(i + 1) + ": " : "";
+    auto d = std::make_unique<RealtimeDevice>(params, options.boot_id + static_cast<uint32_t>(i), options.seed + i,
+                                              options.faults, tag);
+    if (options.noise_rate > 0.0) {
+      const NoisyLink::Rates r{options.noise_rate * (1.0 - options.noise_drop_fraction),
+                               options.noise_rate * options.noise_drop_fraction};
+      d->rig.noise().set_rx(r);
+      d->rig.noise().set_tx(r);
+    }
+    d->port = open_port(options, i, tag);
+    devices.push_back(std::move(d));
   }
+  // Every device's line, in order, once all are open (none if one fails),
+  // before anything else is said.
+  for (const auto& d : devices) std::printf("%s\n", d->port->announcement().c_str());
   std::fflush(stdout);
-  std::fprintf(stderr, "rehap-sim: boot id 0x%08x, patient %.2f m / %.1f kg, real time x%g\n", options.boot_id,
-               params.patient_height_m, params.patient_weight_kg, options.speed);
+  for (const auto& d : devices) {
+    std::fprintf(stderr, "rehap-sim: %sboot id 0x%08x, patient %.2f m / %.1f kg, real time x%g\n", d->tag.c_str(),
+                 d->boot_id, params.patient_height_m, params.patient_weight_kg, options.speed);
+  }
 
-  rig.start();
-  const uint64_t start_us = rig.now_us();
+  // Started together: every device's tasks run on the same grid of
+  // simulated time, which the loop keeps common to all of them.
+  for (auto& d : devices) d->rig.start();
+  const uint64_t start_us = devices.front()->rig.now_us();
+  const auto now_us = [&] { return devices.front()->rig.now_us(); };
   const uint64_t end_us =
       options.duration_s > 0.0 ? static_cast<uint64_t>(std::ceil(options.duration_s * 1e6)) : kNever;
-  FaultSchedule schedule(options.faults);
-  size_t announced = 0;
   WallMap wall(options.speed);
   std::vector<pollfd> fds;
-  // Up to the wall clock, stopping at every comm release (its output goes
-  // out at once, as the Due's USB drains continuously, even when catching
-  // up) and at every scheduled fault (applied at its exact time).
+  std::vector<size_t> first_fd(devices.size() + 1);  // device i's descriptors: [first_fd[i], first_fd[i + 1])
   const auto advance_to_wall = [&] {
-    const uint64_t target = wall.target_us(rig.now_us());
-    while (rig.now_us() < target) {
-      const uint64_t now = rig.now_us();
-      rig.run_until_us(std::min({target, next_comm_release_us(rig, start_us, now), next_fault_us(schedule, now)}));
-      schedule.step(rig, rig.now_s());
-      pump_output(rig, *port);
-    }
-    for (; announced < schedule.log().size(); ++announced) {
-      std::fprintf(stderr, "rehap-sim: injected %s\n", schedule.log()[announced].dump().c_str());
-    }
+    const uint64_t target = wall.target_us(now_us());
+    for (auto& d : devices) advance(*d, start_us, target);
   };
   while (!g_stop) {
     advance_to_wall();
-    pump(rig, *port);  // the host's bytes arrive now: read by the next comm release
-    if (rig.now_us() >= end_us) break;
-    const uint64_t now = rig.now_us();
-    const uint64_t output_us = port->has_reader() ? next_comm_release_us(rig, start_us, now) : now + kUnreadSliceUs;
-    const uint64_t wake_us = std::min({output_us, next_fault_us(schedule, now), end_us});
+    for (auto& d : devices) pump(d->rig, *d->port);  // the hosts' bytes arrive now: read by the next comm release
+    const uint64_t now = now_us();
+    if (now >= end_us) break;
+    uint64_t wake_us = end_us;
+    for (const auto& d : devices) wake_us = std::min(wake_us, next_wake_us(*d, start_us, now));
     const int64_t wait_ns = wall.wall_ns_until(wake_us);
     const timespec wait{static_cast<time_t>(wait_ns / 1000000000), static_cast<long>(wait_ns % 1000000000)};
     fds.clear();
-    port->fds(fds);
+    for (size_t i = 0; i < devices.size(); ++i) {
+      first_fd[i] = fds.size();
+      devices[i]->port->fds(fds);
+    }
+    first_fd[devices.size()] = fds.size();
     ppoll(fds.data(), fds.size(), &wait, &unblocked);
-    port->polled(fds);
+    for (size_t i = 0; i < devices.size(); ++i) {
+      devices[i]->port->polled(fds.data() + first_fd[i], first_fd[i + 1] - first_fd[i]);
+    }
   }
   if (g_stop) advance_to_wall();  // the stop comes now, not when the loop last woke
-  rig.shut_down();  // local e-stop: motors off, the host hears a fault event
-  rig.run_until_us(rig.now_us() + 5000u);
-  pump(rig, *port);
-  std::fprintf(stderr, "rehap-sim: stopped at %.3f s, motors off\n", rig.now_s());
+  for (auto& d : devices) d->rig.shut_down();  // local e-stop: motors off, the host hears a fault event
+  for (auto& d : devices) {
+    d->rig.run_until_us(d->rig.now_us() + 5000u);
+    pump(d->rig, *d->port);
+    std::fprintf(stderr, "rehap-sim: %sstopped at %.3f s, motors off\n", d->tag.c_str(), d->rig.now_s());
+  }
   return 0;
 }
 
