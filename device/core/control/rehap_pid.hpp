@@ -48,7 +48,10 @@
 // reference whose link has not counted for stuck_time_s, while the
 // reference travelled stuck_travel_deg, ramps the integral as a burst's
 // breakaway does (the travel keeps a slow but moving link from ramping
-// between two counts).
+// between two counts). Bursts start and end on the error burst_lead_s of
+// reference travel ahead (knee 0.1 s: near its limit it takes 100-150 ms to
+// count again); a link ahead of a slow reference by less than
+// ahead_band_deg waits for it instead of bursting back.
 //
 // Speed (estimate_speed()): from the time between encoder counts, not the
 // device's 20 ms window (which reads in steps of 4.5 deg/s at 11.1
@@ -65,7 +68,15 @@
 // drive starts restart_margin_duty below that and ramps from there. The
 // heavy knee breaks loose at ~0.66 duty, runs at 8 deg/s, the race bleed
 // brings it back to a stop at ~0.56, and ramping from there at 0.6 duty/s
-// did not restart it within the stall monitor's 200 ms.
+// did not restart it within the stall monitor's 200 ms. What is learnt is
+// the drive applied (after the slew limit), not the one asked for; a burst
+// starts exactly there, below as well as above what the integral asks (a
+// motor 30 % stronger than assumed broke loose at 0.74 of a 0.94
+// feed-forward and raced off), and while the worm still holds the link the
+// drive rises to it at max_release_duty_s (nothing moves until it breaks
+// loose, so nothing is felt). Before anything is learnt for a direction of
+// the load the ramp is first_breakaway_rate_duty_s, and lifting, the fast
+// rise goes to first_preload_fraction of the feed-forward.
 //
 // Race bleed, by direction: lifting a load (a leg model, the link moving the
 // way its holding torque points), a racing link gives its integral back
