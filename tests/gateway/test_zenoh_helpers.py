@@ -171,7 +171,8 @@ def wait_for(predicate: Callable[[], bool], timeout_s: float = 5.0, step_s: floa
 
 
 def wait_subscribed(rig: "Rig", *topics: str, timeout_s: float = 10.0) -> None:
-    """Until the gateway's publishers see a matching subscriber (instead of guessing a sleep)."""
-    for topic in topics or ("state", "event", "job"):
-        publisher = rig.server._publishers[topic]
+    """Until the gateway's publishers see a matching subscriber (instead of
+    guessing a sleep); by default those of a follower (`states`, `event`, `job`)."""
+    for topic in topics or ("states", "event", "job"):
+        publisher = rig.server._states if topic == "states" else rig.server._publishers[topic]
         assert wait_for(lambda: publisher.matching_status.matching, timeout_s), f"no subscriber on {topic}"

@@ -31,6 +31,7 @@ import zenoh
 from pydantic import ValidationError
 
 from .keys import ALL_ALIVE, DeviceKeys, device_id_from_key
+from .state_batch import split_states
 from .models import (
     Command,
     CommandReply,
@@ -297,7 +298,7 @@ class Follower:
         self.refilled = 0
         self.silences = 0  # times the live stream was silent for silence_s and history was asked
         self.gaps: list[tuple[int, int]] = []
-        self._subscribers: list[Any] = []
+        self._subscribers: list[tuple[Any, bool]] = []  # (ring subscriber, its payloads are `states` batches)
         self._pending: dict[int, _Pending] = {}  # live records taken, by seq, not yet delivered
         self._collected = 0.0  # when _collect last ran
         self._heard = 0.0  # when anything last arrived, or history was asked in a silence
@@ -307,9 +308,13 @@ class Follower:
 
     def start(self) -> None:
         keys = self.client.keys
-        self._subscribers = [self.client.session.declare_subscriber(k, zenoh.handlers.RingChannel(self.RING))
-                             for k in (keys.state, keys.event, keys.job)]
-        self._subscription = Subscription(list(self._subscribers))
+        # `states` (the state payloads batched, ~10 a second) rather than
+        # `state` (100 a second): the same records, a tenth of the messages.
+        self._subscribers = [
+            (self.client.session.declare_subscriber(key, zenoh.handlers.RingChannel(self.RING)), batched)
+            for key, batched in ((keys.states, True), (keys.event, False), (keys.job, False))
+        ]
+        self._subscription = Subscription([subscriber for subscriber, _ in self._subscribers])
         self._thread.start()
 
     def close(self) -> None:
@@ -322,12 +327,14 @@ class Follower:
     def _take(self) -> list[Any]:
         """What arrived since the last call, parsed (and shown to the tap)."""
         taken = []
-        for subscriber in self._subscribers:
+        for subscriber, batched in self._subscribers:
             while (sample := subscriber.try_recv()) is not None:
-                try:
-                    taken.append(self.parse(sample.payload.to_bytes()))
-                except ValueError as error:
-                    log.warning("skipped a payload on %s that does not parse: %s", sample.key_expr, error)
+                data = sample.payload.to_bytes()
+                for payload in (split_states(data) if batched else (data,)):
+                    try:
+                        taken.append(self.parse(payload))
+                    except ValueError as error:
+                        log.warning("skipped a payload on %s that does not parse: %s", sample.key_expr, error)
         if self.tap is not None:
             for record in taken:
                 try:

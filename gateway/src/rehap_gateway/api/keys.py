@@ -4,6 +4,7 @@ Every device's keys live under ``rehap/<device_id>/``:
 
 ============================  ===========================================
 ``rehap/<id>/state``          publication: every state report (100 Hz, or --report-hz)
+``rehap/<id>/states``         publication: the state payloads in batches (NDJSON, ~10 Hz)
 ``rehap/<id>/event``          publication: faults, state changes, job transitions, ...
 ``rehap/<id>/job``            publication: job progress
 ``rehap/<id>/cmd``            queryable: a Command in, a CommandReply out
@@ -51,6 +52,10 @@ class DeviceKeys:
     @property
     def state(self) -> str:
         return f"{self.prefix}/state"
+
+    @property
+    def states(self) -> str:
+        return f"{self.prefix}/states"
 
     @property
     def event(self) -> str:

@@ -14,6 +14,9 @@
   webapp saw a run stuck "running". Events go at a higher priority than state (QoS stays
   on: turning it off saved no CPU once delivery was checked,
   bench/gateway/qos_delivery.py);
+- while anyone subscribes to ``states`` (Zenoh's matching status), the
+  state payloads also go there in batches (``state_batch.py``); nobody
+  subscribed, it costs nothing;
 - the ``cmd`` queryable parses a :class:`~.models.Command`, awaits the
   service's ``command()`` on the service's event loop and replies with a
   :class:`~.models.CommandReply` (a payload that is not a command is refused
@@ -47,6 +50,8 @@ from pydantic import ValidationError
 from ..jobs.model import CommandRefused
 from ..recording import Recorder
 from .keys import DeviceKeys
+from .state_batch import PERIOD_S as STATES_PERIOD_S
+from .state_batch import StateBatcher
 from .models import (
     CommandEvent,
     CommandReply,
@@ -60,6 +65,7 @@ __all__ = ["DeviceService", "GatewayServer", "serve"]
 
 log = logging.getLogger(__name__)
 _JSON = zenoh.Encoding.APPLICATION_JSON
+_NDJSON = zenoh.Encoding("application/x-ndjson")
 
 
 class DeviceService(Protocol):
@@ -106,6 +112,10 @@ class GatewayServer:
         self._declared: list[Any] = []
         self._unsubscribe: Any = None
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._states: zenoh.Publisher | None = None
+        self._states_wanted = False  # someone subscribes to `states` (set by Zenoh's matching listener)
+        self._batcher = StateBatcher()
+        self._states_timer: asyncio.TimerHandle | None = None
         self.published = 0
         self._published_lock = threading.Lock()  # publish runs on the loop and on the link's reader thread
         self.closed = False
@@ -131,6 +141,13 @@ class GatewayServer:
             ),
         }
         self._declared.extend(self._publishers.values())
+        self._states = self.session.declare_publisher(
+            self.keys.states, encoding=_NDJSON, reliability=reliable, congestion_control=zenoh.CongestionControl.DROP,
+        )
+        self._declared.append(self._states)
+        self._declared.append(self._states.declare_matching_listener(self._on_states_matching))
+        if self._states.matching_status.matching:
+            self._want_states()
         self._declared.append(self.session.declare_queryable(self.keys.cmd, self._on_cmd_query, complete=True))
         self._declared.append(self.session.declare_queryable(self.keys.history, self._on_history_query, complete=True))
         unsubscribe = self.service.subscribe(self.publish)
@@ -145,6 +162,10 @@ class GatewayServer:
         if self.closed:
             return
         self.closed = True
+        if self._states_timer is not None:
+            self._states_timer.cancel()
+            self._states_timer = None
+        self._put_states(self._batcher.take())
         unsubscribe = self._unsubscribe
         if callable(unsubscribe):
             result = unsubscribe()
@@ -172,10 +193,48 @@ class GatewayServer:
         if publisher is None:
             log.warning("not published: %r has no known topic", type(message).__name__)
             return
+        if topic != "state":
+            self._put_states(self._batcher.take())  # the states before it go first
         _, payload = self._stamp.record(message)
         publisher.put(payload)
+        if topic == "state" and self._states_wanted:
+            self._put_states(self._batcher.add(payload))
         with self._published_lock:
             self.published += 1
+
+    def _put_states(self, batch: bytes | None) -> None:
+        if batch is not None and self._states is not None:
+            self._states.put(batch)
+
+    def _on_states_matching(self, status: Any) -> None:
+        """On Zenoh's thread: a first subscriber to ``states`` came, or the last went."""
+        if not status.matching:
+            self._states_wanted = False  # the timer stops at its next turn
+            return
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            try:
+                loop.call_soon_threadsafe(self._want_states)
+            except RuntimeError:  # closing
+                pass
+
+    def _want_states(self) -> None:
+        """On the loop: batch the states, and check every PERIOD_S for a
+        batch a stream that stopped left behind (reports that flow send
+        their batches themselves: this timer finds nothing to do then)."""
+        self._states_wanted = True
+        if self._states_timer is None and not self.closed:
+            self._states_timer = self._loop.call_later(STATES_PERIOD_S, self._states_tick)
+
+    def _states_tick(self) -> None:
+        self._states_timer = None
+        if self.closed:
+            return
+        self._put_states(self._batcher.take_stale())
+        if self._states_wanted:
+            self._states_timer = self._loop.call_later(STATES_PERIOD_S, self._states_tick)
+        else:
+            self._put_states(self._batcher.take())
 
     # ------------------------------------------------------------------ cmd
 
