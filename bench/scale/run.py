@@ -6,7 +6,9 @@ the console's REST calls), all on this machine. It prints figures and gates noth
 
 Layout (deploy/): one Zenoh router, the shipped deploy/zenoh/router.json5 (user/password, access
 control) on 127.0.0.1 unless --plain-router; every gateway and the webapp are its clients
-(`rehap gateway --zenoh-mode client`), as in docker-compose.yml. Each device is `rehap-sim --tcp`.
+(`rehap gateway --zenoh-mode client`), as in docker-compose.yml. The devices are one `rehap-sim --tcp
+127.0.0.1:0 --devices N` (one real-time loop for all, so N simulators cost the machine about what one
+does: a real device costs the host nothing); --sim-per-device runs one rehap-sim process each.
 
 Per browser i (signed in as its own therapist, session cookie and Origin like the console): a
 WebSocket watching device i at --hz, a run of a long routine started through the API, and every
@@ -43,8 +45,8 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "webapp"))
 from load import LiveStats, browser_headers, latency_lines, live_client, sign_in, timed  # noqa: E402
-from stack import (Processes, add_users, find_sim, free_port, sim_address, start_gateway,  # noqa: E402
-                   start_router, start_sim, start_webapp, webapp_url)
+from stack import (Processes, add_users, find_sim, free_port, sim_address, sim_addresses,  # noqa: E402
+                   start_gateway, start_router, start_sim, start_webapp, webapp_url)
 
 from proc_stats import ProcSampler  # noqa: E402
 from profile_summary import summarize  # noqa: E402
@@ -336,6 +338,7 @@ def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, l
           f"{len(out.browsers)} browsers (WebSocket at {args.hz:g} Hz + REST); window {window:.1f} s; "
           f"{os.cpu_count()} cores")
     print("\n".join(sampler.table()))
+    print(f"  sim: {sim_layout(args)}")
     if out.profiles:
         print("  where the samples go (py-spy over the window; bench/scale/profile_summary.py):")
         print("\n".join(out.profiles))
@@ -383,6 +386,20 @@ def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, l
           f"{worst_gap * 1000:.0f} ms (period {1000 / args.hz:.0f} ms)")
 
 
+def sim_layout(args: argparse.Namespace) -> str:
+    if args.sim_per_device:
+        return f"{args.devices} rehap-sim processes, one device each (--sim-per-device)"
+    return f"1 rehap-sim process serving all {args.devices} devices (--devices {args.devices}): its row is all of them"
+
+
+def start_sims(procs: Processes, devices: list[str], sim_per_device: bool) -> list[str]:
+    """Each device's HOST:PORT: one rehap-sim for all of them, or one each."""
+    sim = find_sim()
+    if sim_per_device:
+        return [sim_address(child) for child in [start_sim(procs, f"sim-{d}", sim) for d in devices]]
+    return sim_addresses(start_sim(procs, "sim", sim, devices=len(devices)), len(devices))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--devices", type=int, default=20, help="devices, gateways and browsers (default 20)")
@@ -396,6 +413,8 @@ def main() -> int:
                         help="each gateway's --report-hz: the devices' state report rate, 50..100 (default 100)")
     parser.add_argument("--py-spy", metavar="PATH", help="profile the webapp and a gateway over the window "
                                                          "with this py-spy binary (not a project dependency)")
+    parser.add_argument("--sim-per-device", action="store_true",
+                        help="one rehap-sim process per device (default: one process serving all, --devices N)")
     parser.add_argument("--workdir", help="databases and logs (default: a new temporary directory, kept)")
     args = parser.parse_args()
     workdir = Path(args.workdir or tempfile.mkdtemp(prefix="rehap-bench-scale-"))
@@ -418,12 +437,10 @@ def main() -> int:
         router = start_router(procs, endpoint, None if args.plain_router else zenoh_users, webapp_zenoh)
         if router.first_line(60) != "ready":
             raise RuntimeError(f"the router did not start; see {router.log}")
-        sim = find_sim()
-        sims = [start_sim(procs, f"sim-{d}", sim) for d in devices]
-        for device, child in zip(devices, sims):
+        for device, address in zip(devices, start_sims(procs, devices, args.sim_per_device)):
             auth = [] if args.plain_router else ["--zenoh-user", f"gateway-{device}"]
-            start_gateway(procs, device, sim_address(child), ["--zenoh-mode", args.gateway_mode, "--connect", endpoint, *auth,
-                                                                 "--report-hz", str(args.report_hz)],
+            start_gateway(procs, device, address, ["--zenoh-mode", args.gateway_mode, "--connect", endpoint, *auth,
+                                                   "--report-hz", str(args.report_hz)],
                           env={PASSWORD_ENV: zenoh_users[f"gateway-{device}"]})
         auth = [] if args.plain_router else ["--zenoh-user", "webapp"]
         url = webapp_url(start_webapp(procs, f"sqlite:///{web_db}", ["--connect", endpoint, *auth],

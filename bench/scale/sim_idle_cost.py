@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/scale/sim_idle_cost.py                       # $REHAP_SIM or build/device/rehap-sim
     .venv/bin/python bench/scale/sim_idle_cost.py --sim OLD --sim NEW   # side by side
+    .venv/bin/python bench/scale/sim_idle_cost.py --fleet 20             # 1 process x 20 devices vs 20 x 1
 
 For each binary, four situations, each measured over --window-s after --warmup-s:
 
@@ -14,9 +15,15 @@ For each binary, four situations, each measured over --window-s after --warmup-s
   moments and times the identify_response: the device reads it at its next comm release (every
   2 ms), as the Due does, so 0-2 ms plus the simulator's own delay is what to expect.
 
+``--fleet N`` instead compares the scale benchmark's two layouts of N devices: one ``rehap-sim
+--devices N`` against N one-device processes. Device 1 has a real ``rehap gateway``, the others a raw
+TCP host (a child process) that identifies and then reads every state report; the figures are the sum
+over the sim processes, with the state reports each raw host received per second (the devices' 100 Hz:
+every device is really serving its line).
+
 CPU is utime + stime of the sim over the window (/proc/PID/stat), in % of one core; wake-ups are
 voluntary context switches per second (/proc/PID/status; the sim is one thread). The scale benchmark
-(bench/scale/run.py) runs 20 of these on 2 cores.
+(bench/scale/run.py) runs N = 20 devices on 2 cores.
 """
 
 from __future__ import annotations
@@ -33,7 +40,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "webapp"))
-from stack import Processes, find_sim, free_port, sim_address, start_gateway, start_sim  # noqa: E402  (bench/webapp/stack.py)
+from stack import (Processes, find_sim, free_port, sim_address, sim_addresses, start_gateway,  # noqa: E402
+                   start_sim)  # (bench/webapp/stack.py)
 
 from run import ROUTINE  # noqa: E402  (the scale benchmark's hour of small slow cycles)
 
@@ -69,6 +77,34 @@ finally:
 """
 
 
+# A raw host on each address given: identify, then read. After argv[1] s it counts the state reports
+# each device sends for argv[2] s, then prints "reports/s min MIN max MAX".
+READ_ALL = """
+import selectors, socket, sys, time
+from rehap_gateway.protocol.codec import decode_frame, encode_message_frame
+from rehap_gateway.protocol.frame import FrameDecoder
+from rehap_gateway.protocol.messages import IdentifyRequest, StateReport
+warmup, window, addresses = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3:]
+selector = selectors.DefaultSelector()
+for index, address in enumerate(addresses):
+    host, port = address.rsplit(":", 1)
+    s = socket.create_connection((host, int(port)), timeout=10)
+    s.sendall(b"\\x7e" + encode_message_frame(0, IdentifyRequest(session_nonce=index + 1)))
+    s.setblocking(False)
+    selector.register(s, selectors.EVENT_READ, (index, FrameDecoder()))
+print("connected", flush=True)
+counts = [0] * len(addresses)
+begin = time.monotonic() + warmup
+while (now := time.monotonic()) < begin + window:
+    for key, _ in selector.select(0.5):
+        index, decoder = key.data
+        frames = decoder.feed(key.fileobj.recv(65536))
+        if now >= begin:
+            counts[index] += sum(isinstance(decode_frame(f), StateReport) for f in frames)
+print(f"reports/s min {min(counts) / window:.1f} max {max(counts) / window:.1f}", flush=True)
+"""
+
+
 def sim_counters(pid: int) -> tuple[int, int]:
     """(utime + stime in ticks, voluntary context switches) of ``pid``."""
     stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -76,11 +112,17 @@ def sim_counters(pid: int) -> tuple[int, int]:
     return int(stat[11]) + int(stat[12]), int(fields["voluntary_ctxt_switches"])
 
 
-def measure(pid: int, window_s: float) -> tuple[float, float]:
-    """(CPU % of one core, wake-ups per second) of ``pid`` over ``window_s``."""
-    (cpu0, wake0), t0 = sim_counters(pid), time.monotonic()
+def measure(pid: int | list[int], window_s: float) -> tuple[float, float]:
+    """(CPU % of one core, wake-ups per second) of ``pid`` (or the sum over several) over ``window_s``."""
+    pids = pid if isinstance(pid, list) else [pid]
+
+    def total() -> tuple[int, int]:
+        counters = [sim_counters(p) for p in pids]
+        return sum(c for c, _ in counters), sum(w for _, w in counters)
+
+    (cpu0, wake0), t0 = total(), time.monotonic()
     time.sleep(window_s)
-    (cpu1, wake1), t1 = sim_counters(pid), time.monotonic()
+    (cpu1, wake1), t1 = total(), time.monotonic()
     return 100.0 * (cpu1 - cpu0) / TICKS / (t1 - t0), (wake1 - wake0) / (t1 - t0)
 
 
@@ -157,22 +199,64 @@ def run_binary(binary: str, args: argparse.Namespace, workdir: Path) -> dict[str
     return rows
 
 
+def run_fleet(binary: str, devices: int, one_process: bool, args: argparse.Namespace, workdir: Path) -> str:
+    """One layout of ``devices`` devices (one process serving all, or one process each): device 1 with a
+    gateway, the others with raw hosts reading; the sims' CPU and wake-ups summed."""
+    with Processes(workdir) as procs:
+        if one_process:
+            sims = [start_sim(procs, "sim-fleet", binary, devices=devices)]
+            addresses = sim_addresses(sims[0], devices)
+        else:
+            sims = [start_sim(procs, f"sim-fleet-{i + 1:02d}", binary) for i in range(devices)]
+            addresses = [sim_address(sim) for sim in sims]
+        start_gateway(procs, DEVICE, addresses[0], ["--listen", f"tcp/127.0.0.1:{free_port()}"])
+        readers = procs.spawn("client", "raw-hosts", [sys.executable, "-c", READ_ALL, str(args.warmup_s),
+                                                      str(args.window_s), *addresses[1:]])
+        if readers.first_line(60) != "connected":
+            raise RuntimeError(f"the raw hosts did not connect; see {readers.log}")
+        for sim in sims:
+            wait_for_log(sim, "client connected", 30)
+        time.sleep(args.warmup_s)
+        cpu, wakes = measure([sim.proc.pid for sim in sims], args.window_s)
+        readers.proc.wait(60)
+        said = readers.log.read_text(errors="replace").splitlines()
+        for child in procs.children:
+            if child.kind != "client" and child.proc.poll() is not None:
+                raise RuntimeError(f"{child.name} stopped (exit {child.proc.returncode}); see {child.log}")
+    layout = f"1 process x {devices} devices" if one_process else f"{devices} processes x 1 device"
+    return f"  {layout:28s} {cpu:6.2f} % {wakes:8.0f} /s   (raw hosts' {said[-1] if len(said) > 1 else '?'})"
+
+
+def in_workdir(run):
+    """``run(workdir)`` in a temporary directory; on failure the log the error names is shown before it goes."""
+    with tempfile.TemporaryDirectory(prefix="sim-cost-") as tmp:
+        try:
+            return run(Path(tmp))
+        except RuntimeError as error:
+            log = Path(str(error).rsplit("see ", 1)[-1])
+            raise SystemExit(f"{error}\n{log.read_text(errors='replace')[-3000:] if log.is_file() else ''}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sim", action="append", help="a rehap-sim binary (repeatable; default $REHAP_SIM or build/)")
     parser.add_argument("--warmup-s", type=float, default=3.0)
     parser.add_argument("--window-s", type=float, default=10.0)
     parser.add_argument("--round-trips", type=int, default=300)
+    parser.add_argument("--fleet", type=int, metavar="N",
+                        help="compare 1 rehap-sim --devices N with N one-device processes (the first --sim)")
     args = parser.parse_args()
     binaries = args.sim or [find_sim()]
     print(f"rehap-sim cost, {args.window_s:g} s windows, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f} at start")
+    if args.fleet:
+        print(f"\n{binaries[0]}: {args.fleet} devices, device 1 with a gateway, the others raw hosts reading")
+        print(f"  {'layout':28s} {'CPU core':>8s} {'wake-ups':>10s}  (summed over the sim processes)")
+        for one_process in (True, False):
+            print(in_workdir(lambda workdir: run_fleet(binaries[0], args.fleet, one_process, args, workdir)), flush=True)
+        print(f"\nload {os.getloadavg()[0]:.2f} at the end")
+        return 0
     for binary in binaries:
-        with tempfile.TemporaryDirectory(prefix="sim-cost-") as tmp:
-            try:
-                rows = run_binary(binary, args, Path(tmp))
-            except RuntimeError as error:  # the logs named are about to go: show the one that says why
-                log = Path(str(error).rsplit("see ", 1)[-1])
-                raise SystemExit(f"{error}\n{log.read_text(errors='replace')[-3000:] if log.is_file() else ''}")
+        rows = in_workdir(lambda workdir: run_binary(binary, args, workdir))
         print(f"\n{binary}")
         print(f"  {'situation':28s} {'CPU core':>8s} {'wake-ups':>10s}")
         for what, figures in rows.items():

@@ -84,15 +84,20 @@ class Child:
 
     def first_line(self, timeout_s: float) -> str:
         """The first line the child wrote to its log (its stdout), or an error naming the log."""
+        return self.first_lines(1, timeout_s)[0]
+
+    def first_lines(self, count: int, timeout_s: float) -> list[str]:
+        """The first ``count`` lines the child wrote to its log, or an error naming the log."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            text = self.log.read_text(errors="replace")
-            if "\n" in text:
-                return text.split("\n", 1)[0].strip()
+            lines = self.log.read_text(errors="replace").split("\n")
+            if len(lines) > count:
+                return [line.strip() for line in lines[:count]]
             if self.proc.poll() is not None:
                 break
             time.sleep(0.05)
-        raise RuntimeError(f"{self.name} said nothing within {timeout_s:g} s (exit {self.proc.poll()}); see {self.log}")
+        raise RuntimeError(f"{self.name} did not say {count} line(s) within {timeout_s:g} s "
+                           f"(exit {self.proc.poll()}); see {self.log}")
 
 
 @dataclass
@@ -155,16 +160,26 @@ def start_router(procs: Processes, endpoint: str, gateway_users: dict[str, str] 
                        stdin=subprocess.PIPE)
 
 
-def start_sim(procs: Processes, name: str, sim: str, extra: list[str] | None = None) -> Child:
-    """rehap-sim on a free TCP port of 127.0.0.1 (it says ``tcp 127.0.0.1:PORT``: see sim_address)."""
-    return procs.spawn("sim", name, [sim, "--tcp", "127.0.0.1:0", *(extra or [])])
+def start_sim(procs: Processes, name: str, sim: str, extra: list[str] | None = None, devices: int = 1) -> Child:
+    """rehap-sim on a free TCP port of 127.0.0.1 (it says ``tcp 127.0.0.1:PORT``: see sim_address); with
+    ``devices`` > 1 one process serving that many independent devices, a free port each (sim_addresses)."""
+    many = ["--devices", str(devices)] if devices > 1 else []
+    return procs.spawn("sim", name, [sim, "--tcp", "127.0.0.1:0", *many, *(extra or [])])
+
+
+def sim_addresses(child: Child, devices: int, timeout_s: float = 20.0) -> list[str]:
+    """Each device's HOST:PORT, in order: rehap-sim prints ``tcp HOST:PORT`` per device before anything else."""
+    addresses = []
+    for line in child.first_lines(devices, timeout_s):
+        said = line.split()
+        if len(said) != 2 or said[0] != "tcp":
+            raise RuntimeError(f"{child.name} said {line!r}, not 'tcp HOST:PORT'; see {child.log}")
+        addresses.append(said[1])
+    return addresses
 
 
 def sim_address(child: Child, timeout_s: float = 20.0) -> str:
-    said = child.first_line(timeout_s).split()
-    if len(said) != 2 or said[0] != "tcp":
-        raise RuntimeError(f"{child.name} said {' '.join(said)!r}, not 'tcp HOST:PORT'")
-    return said[1]
+    return sim_addresses(child, 1, timeout_s)[0]
 
 
 def start_gateway(procs: Processes, device_id: str, address: str, zenoh_args: list[str],
