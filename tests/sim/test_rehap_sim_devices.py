@@ -3,6 +3,7 @@ TCP listener, speaking the protocol through the gateway's own codec."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import shutil
@@ -92,19 +93,25 @@ def assert_unbroken(times: list[int]) -> None:
     assert len(steps) == 1 and steps.pop() > 0, f"device times {times}"
 
 
-@pytest.fixture
-def devices():
-    proc = subprocess.Popen([sim_binary(), "--tcp", "127.0.0.1:0", "--devices", str(DEVICES)],
+@contextlib.contextmanager
+def running(count: int, *args: str):
+    """rehap-sim --devices ``count`` ``args``: the process and its first ``count`` lines; killed if still there."""
+    proc = subprocess.Popen([sim_binary(), "--devices", str(count), *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        lines = [proc.stdout.readline().strip() for _ in range(DEVICES)]
-        yield proc, lines
+        yield proc, [proc.stdout.readline().strip() for _ in range(count)]
     finally:
         if proc.poll() is None:
             proc.kill()
         proc.wait(timeout=10)
         proc.stdout.close()
         proc.stderr.close()
+
+
+@pytest.fixture
+def devices():
+    with running(DEVICES, "--tcp", "127.0.0.1:0") as started:
+        yield started
 
 
 def test_devices_are_independent_and_stop_together(devices):
@@ -162,3 +169,29 @@ def test_a_port_range_past_65535_is_refused_before_any_device_starts():
     assert done.returncode == 1
     assert "device 2 would need port 65536" in done.stderr
     assert done.stdout == ""
+
+
+
+def identify_over_pty(path: str) -> int:
+    """The boot id a device answers an identify_request with on the pty at ``path``."""
+    serial = pytest.importorskip("serial")
+    port = serial.serial_for_url(path, baudrate=115200, timeout=0.05)
+    try:
+        decoder, nonce = FrameDecoder(), random.getrandbits(32)
+        port.write(b"\x7e" + encode_message_frame(0, IdentifyRequest(session_nonce=nonce)))
+        deadline = time.monotonic() + DEADLINE_S
+        while time.monotonic() < deadline:
+            for m in (decode_frame(f) for f in decoder.feed(port.read(4096))):
+                if isinstance(m, IdentifyResponse) and m.session_nonce == nonce:
+                    return m.boot_id
+        raise AssertionError(f"no identify_response on {path}")
+    finally:
+        port.close()
+
+
+def test_pty_devices_each_have_their_own_line():
+    with running(2, "--pty", "--boot-id", "40") as (proc, lines):
+        assert all(line.startswith("pty /dev/") for line in lines) and lines[0] != lines[1], lines
+        assert [identify_over_pty(line.split(" ", 1)[1]) for line in lines] == [40, 41]
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=DEADLINE_S) == 0
