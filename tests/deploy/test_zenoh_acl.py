@@ -200,6 +200,26 @@ def test_a_monitor_reads_state_history_and_presence(stack) -> None:
     assert page.error is None and len(page.records) > 0
 
 
+def test_a_monitor_follows_the_device_through_the_router_batched_states_included(stack) -> None:
+    """follow() (the webapp's recorder, rehap monitor) takes state records
+    from rehap/*/states: the router's rules must let them through."""
+    got, live_states = [], []
+
+    def on_record(record, live: bool) -> None:
+        got.append(record)
+        if live and record.topic == "state":
+            live_states.append(record)
+
+    follower = stack.monitor.follow(on_record)
+    try:
+        assert wait_for(lambda: len(live_states) >= 20, 10), "no state records came live"
+    finally:
+        follower.close()
+    assert follower.silences == 0  # live, not caught up from history in a silence
+    seqs = [r.seq for r in got]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # gap-free, in order
+
+
 def test_a_monitor_may_not_publish_or_serve_as_a_device(stack) -> None:
     monitor, webapp = stack.raw("monitor"), stack.raw("webapp")
     seen: list[bytes] = []
