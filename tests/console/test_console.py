@@ -46,7 +46,7 @@ def new_routine(page, console, name: str, text: str) -> int:
 
 
 def start_run(page) -> None:
-    page.select_option("#run-controller", "paper")  # the "rehap" controller is being re-tuned
+    page.select_option("#run-controller", "paper")  # choosing one works; "rehap" runs in tests/gateway
     page.fill("#run-sensitivity", "0")
     page.click("#run-start")
     page.wait_for_selector("#run-state[data-state], .toast-error")

@@ -41,8 +41,8 @@ THERAPIST = ("maria", "therapist-password-1")
 PATIENT = {"name": "Ana Example", "identifier": "MRN-F001", "height_m": 1.70, "weight_kg": 70.0, "side": "left",
            "notes": "", "limits": {"femur": {"min_deg": 0.0, "max_deg": 60.0, "max_speed_deg_s": 10.0},
                                    "tibia": {"min_deg": 0.0, "max_deg": 90.0, "max_speed_deg_s": 10.0}}}
-# 12 s of small slow moves the simulated leg follows with the "paper" controller (the "rehap"
-# controller still trips the stall monitor at the end of a move on today's plant: issue 4)
+# 12 s of small slow moves the simulated leg follows; run with the "paper" controller, with which
+# docs/FAULTS-AND-OUTCOMES.md's figures were measured ("rehap" follows it too since issue 4's tuning)
 ROUTINE = "; fault suite\nt2a3b3\nd1\nt2a1b1\nd1\nt2a3b3\nd1\nt2a1b1\nd1\n"
 FINAL = ("completed", "cancelled", "failed", "interrupted")
 
