@@ -176,3 +176,5 @@ def wait_subscribed(rig: "Rig", *topics: str, timeout_s: float = 10.0) -> None:
     for topic in topics or ("states", "event", "job"):
         publisher = rig.server._states if topic == "states" else rig.server._publishers[topic]
         assert wait_for(lambda: publisher.matching_status.matching, timeout_s), f"no subscriber on {topic}"
+        if topic == "states":  # and the server has heard so (its matching listener, then its loop)
+            assert wait_for(lambda: rig.server._states_wanted, timeout_s), "the server does not batch states"
