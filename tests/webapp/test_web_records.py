@@ -94,3 +94,33 @@ def test_the_recorder_moves_an_unfinished_run_on_and_never_changes_a_final_state
     assert (a.state, a.progress, a.reason, a.ended_s is not None) == ("failed", 0.5, "fault 3", True)
     assert (b.state, b.progress, b.reason, b.ended_s) == ("cancelled", 0.25, "fault 4", None)
     assert stored == [(going, 1), (going, 3), (ended, 2), (ended, 4)]
+
+
+def test_the_recorder_stores_records_while_every_request_connection_is_taken(web, patient_id, routine_id) -> None:
+    """A webapp busy answering requests (its pool all checked out) once
+    stopped storing every run: the recorder writes through its own connection."""
+    from rehap_webapp.db.engine import Database
+    from rehap_webapp.db.models import Run, RunRecord
+    from rehap_webapp.recorder import RunRecorder, _Job
+
+    busy = Database(web.app.state.db.url, pool_size=1, max_overflow=0)
+    with busy.sessions() as session:
+        row = Run(job_id="job-p", device_id="rig-1", patient_id=patient_id, routine_id=routine_id, routine_version=1,
+                  controller="paper", limits={}, state="running", progress=0.0, planned_s=2.0, segments_total=1,
+                  created_by="t", created_s=1.0, gaps=[])
+        session.add(row)
+        session.commit()
+        run_id = row.id
+    recorder = RunRecorder(busy)
+    held = busy.engine.connect()  # the request pool's only connection, taken
+    try:
+        recorder._jobs[("rig-1", "job-p")] = _Job("rig-1", run_id)
+        recorder._write([parse_live(JobProgress(device_id="rig-1", seq=1, job_id="job-p", state="running", progress=0.5,
+                                                elapsed_s=1.0, remaining_s=1.0, total_s=2.0).model_dump_json().encode())])
+    finally:
+        held.close()
+        recorder.close()
+    with busy.sessions() as session:
+        assert session.query(RunRecord.seq).filter(RunRecord.run_id == run_id).all() == [(1,)]
+        assert session.get(Run, run_id).progress == 0.5
+    busy.close()

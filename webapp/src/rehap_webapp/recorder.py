@@ -123,6 +123,9 @@ class _Inbox:
 class RunRecorder:
     def __init__(self, db: Database, tap: Callable[[str], Callable[[GatewayRecord], None]] | None = None) -> None:
         self.db = db
+        # Its own connection: a webapp busy answering requests (every pool
+        # connection taken) must not stop it storing the runs.
+        self._writes = db.dedicated()
         #: tap(device_id): where that device's live records go as well (the device hub), or None
         self.tap = tap
         self._jobs: dict[tuple[str, str], _Job] = {}  # (device_id, job_id)
@@ -155,6 +158,8 @@ class RunRecorder:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=10)
+        if self._writes is not self.db:
+            self._writes.close()
 
     # ------------------------------------------------------------------ runs
 
@@ -383,7 +388,7 @@ class RunRecorder:
             gap_runs = [(job.run_id, first, last) for device_id, first, last in gaps
                         for job in self._jobs.values() if job.device_id == device_id]
         if rows or gap_runs:
-            with self.db.transaction() as session:
+            with self._writes.transaction() as session:
                 connection = session.connection()
                 if rows:
                     connection.execute(_INSERT_RECORDS, rows)

@@ -37,16 +37,25 @@ def alembic_config() -> Config:
     return config
 
 
+# Sync endpoints run on AnyIO's worker threads (40 by default), each holding
+# a connection while it works: a pool smaller than that queues requests
+# behind each other (and, before the recorder had its own, behind it).
+POOL_SIZE = 20
+POOL_OVERFLOW = 30
+
+
 class Database:
     """An engine, a session factory, and :meth:`migrate`."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, *, pool_size: int = POOL_SIZE, max_overflow: int = POOL_OVERFLOW) -> None:
         self.url = url
         parsed = make_url(url)
         self.is_sqlite = parsed.get_backend_name() == "sqlite"
-        kwargs: dict = {}
+        self.in_memory = self.is_sqlite and parsed.database in (None, "", ":memory:")
+        # (an in-memory SQLite has one connection per thread: no pool to size)
+        kwargs: dict = {} if self.in_memory else {"pool_size": pool_size, "max_overflow": max_overflow}
         if self.is_sqlite:
-            if parsed.database and parsed.database != ":memory:":
+            if not self.in_memory:
                 Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
             kwargs["connect_args"] = {"check_same_thread": False, "timeout": 10}
         self.engine: Engine = create_engine(url, **kwargs)
@@ -66,6 +75,12 @@ class Database:
         """A session whose work is committed together or not at all."""
         with self.sessions() as session, session.begin():
             yield session
+
+    def dedicated(self) -> "Database":
+        """The same database through a connection of its own, for a writer
+        that must never wait for the request pool (the run recorder). An
+        in-memory database cannot be opened twice: itself then."""
+        return self if self.in_memory else Database(self.url, pool_size=1, max_overflow=0)
 
     def close(self) -> None:
         self.engine.dispose()
