@@ -275,8 +275,11 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
         stop_live.set()
         await finish(live_tasks, 30, "WebSocket clients")
         for b in (b for b in browsers if b.run_id):  # the therapists stop their runs
-            await timed(b.client, out.start_latencies, "POST /api/runs/{run}/cancel", "POST",
-                        f"/api/runs/{b.run_id}/cancel", None, (200, 409))
+            try:
+                await timed(b.client, out.start_latencies, "POST /api/runs/{run}/cancel", "POST",
+                            f"/api/runs/{b.run_id}/cancel", None, (200, 409))
+            except (httpx.HTTPError, RuntimeError) as error:  # said, and the figures still printed
+                say(f"cancelling {b.device}'s run failed: {type(error).__name__} {error}")
 
         async def all_final() -> bool:
             for b in (b for b in browsers if b.run_id):
