@@ -31,7 +31,7 @@ from typing import Iterator
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from fastapi import HTTPException, WebSocketException, status
+from fastapi import Depends, HTTPException, WebSocketException, status
 from starlette.requests import HTTPConnection
 from sqlalchemy import select
 from sqlalchemy.orm import Session, joinedload
@@ -40,7 +40,7 @@ from .db.models import ROLES, ApiToken, User, WebSession
 
 __all__ = [
     "ANY_ROLE", "CSRF_COOKIE", "CSRF_HEADER", "Principal", "Require", "RequireOnOwnThreads", "SESSION_COOKIE", "Throttle",
-    "authenticate", "create_user", "db_session", "hash_secret", "new_secret",
+    "DB", "authenticate", "create_user", "db_session", "hash_secret", "new_secret",
 ]
 
 SESSION_COOKIE = "rehap_session"
@@ -110,6 +110,14 @@ def db_session(request: HTTPConnection) -> Iterator[Session]:
     """One database session per request; what a handler does not commit is rolled back."""
     with request.app.state.db.sessions() as session:
         yield session
+
+
+# Endpoints take their session as ``db: Session = DB``: closed when the
+# endpoint returns, not after the response is sent (FastAPI's default
+# scope). On a busy event loop the responses wait to be sent, and with
+# the default every one of them kept its pool connection meanwhile: at 20
+# devices the pool ran dry and every request waited 30 s for one.
+DB = Depends(db_session, scope="function")
 
 
 def authenticate(request: HTTPConnection, db: Session) -> Principal | None:

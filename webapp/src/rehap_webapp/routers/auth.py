@@ -11,7 +11,7 @@ from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from ..auth import (
-    ANY_ROLE, CSRF_COOKIE, SESSION_COOKIE, Principal, Require, check_login, db_session, hash_secret, new_secret,
+    ANY_ROLE, CSRF_COOKIE, DB, SESSION_COOKIE, Principal, Require, check_login, hash_secret, new_secret,
 )
 from ..db.models import ApiToken, WebSession
 from ..errors import ApiError
@@ -69,7 +69,7 @@ ADDRESS_FAILURES_PER_USER_LIMIT = 10
 
 
 @router.post("/login", response_model=LoginReply)
-def login(body: Login, request: Request, response: Response, db: Session = Depends(db_session)) -> LoginReply:
+def login(body: Login, request: Request, response: Response, db: Session = DB) -> LoginReply:
     settings = request.app.state.settings
     throttle = request.app.state.throttle
     address = request.client.host if request.client else "?"
@@ -109,7 +109,7 @@ def _end_session_of(request: Request, db: Session) -> None:
 
 
 @router.post("/logout", status_code=status.HTTP_204_NO_CONTENT)
-def logout(response: Response, who: Principal = Depends(Require(*ANY_ROLE)), db: Session = Depends(db_session)) -> None:
+def logout(response: Response, who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> None:
     if who.session_id is not None:
         session = db.get(WebSession, who.session_id)
         if session is not None:
@@ -126,7 +126,7 @@ def me(who: Principal = Depends(Require(*ANY_ROLE))) -> Me:
 
 @router.post("/tokens", response_model=IssuedToken, status_code=status.HTTP_201_CREATED)
 def issue_token(body: TokenRequest, who: Principal = Depends(Require("admin")),
-                db: Session = Depends(db_session)) -> IssuedToken:
+                db: Session = DB) -> IssuedToken:
     if db.scalar(select(ApiToken).where(ApiToken.name == body.name)) is not None:
         raise ApiError(409, f"a token named {body.name!r} already exists; revoke it or choose another name")
     secret = new_secret()
@@ -139,12 +139,12 @@ def issue_token(body: TokenRequest, who: Principal = Depends(Require("admin")),
 
 
 @router.get("/tokens", response_model=list[TokenInfo])
-def list_tokens(_who: Principal = Depends(Require("admin")), db: Session = Depends(db_session)) -> list[dict]:
+def list_tokens(_who: Principal = Depends(Require("admin")), db: Session = DB) -> list[dict]:
     return [_info(t) for t in db.scalars(select(ApiToken).order_by(ApiToken.id))]
 
 
 @router.delete("/tokens/{token_id}", status_code=status.HTTP_204_NO_CONTENT)
-def revoke_token(token_id: int, _who: Principal = Depends(Require("admin")), db: Session = Depends(db_session)) -> None:
+def revoke_token(token_id: int, _who: Principal = Depends(Require("admin")), db: Session = DB) -> None:
     token = db.get(ApiToken, token_id)
     if token is None:
         raise ApiError(404, f"no token {token_id}")

@@ -32,7 +32,7 @@ from rehap_routines import ENVELOPE, Pose, RoutineError, check
 from rehap_routines.trajectory import shortest_duration
 
 from .. import audit
-from ..auth import ANY_ROLE, Principal, Require, db_session
+from ..auth import ANY_ROLE, Principal, Require, DB
 from ..control import hub_of, send
 from ..db.models import AuditEntry, Run
 from ..errors import ApiError, refusal_error, routine_errors
@@ -87,7 +87,7 @@ def discomfort(request: Request, db: Session, who: Principal, device_id: str, ru
 
 @router.post("/api/devices/{device_id}/jog")
 def jog(device_id: str, body: JogIn, request: Request, who: Principal = Depends(Require("therapist")),
-        db: Session = Depends(db_session)) -> dict[str, Any]:
+        db: Session = DB) -> dict[str, Any]:
     """Moves towards the targets (absent = keep that link); starts a jog if none runs."""
     device_id = _device_id(device_id)
     if body.femur_deg is None and body.tibia_deg is None:
@@ -102,7 +102,7 @@ def jog(device_id: str, body: JogIn, request: Request, who: Principal = Depends(
 
 @router.post("/api/devices/{device_id}/jog/keepalive")
 def jog_keepalive(device_id: str, request: Request, who: Principal = Depends(Require("therapist")),
-                  db: Session = Depends(db_session)) -> dict[str, Any]:
+                  db: Session = DB) -> dict[str, Any]:
     device_id = _device_id(device_id)
     command = JogKeepalive(issued_by=who.name)
     reply = hub_of(request).command(device_id, command, timeout_s=request.app.state.settings.command_timeout_s)
@@ -116,14 +116,14 @@ def jog_keepalive(device_id: str, request: Request, who: Principal = Depends(Req
 
 @router.post("/api/devices/{device_id}/discomfort")
 def device_discomfort(device_id: str, request: Request, who: Principal = Depends(Require(*ANY_ROLE)),
-                      db: Session = Depends(db_session)) -> dict[str, Any]:
+                      db: Session = DB) -> dict[str, Any]:
     """The patient's stop: the device backs off and holds. Any signed-in user may press it."""
     return discomfort(request, db, who, _device_id(device_id), None)
 
 
 @router.get("/api/patients/{patient_id}/discomfort")
 def patient_discomfort(patient_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
-                       db: Session = Depends(db_session)) -> list[dict[str, Any]]:
+                       db: Session = DB) -> list[dict[str, Any]]:
     """Every discomfort reported during this patient's runs, newest first, with the angles."""
     get_patient(db, patient_id)
     entries = db.scalars(select(AuditEntry).where(AuditEntry.action == "discomfort",
@@ -134,7 +134,7 @@ def patient_discomfort(patient_id: int, _who: Principal = Depends(Require(*ANY_R
 
 @router.post("/api/capture/line")
 def capture_line(body: LineIn, _who: Principal = Depends(Require(*ANY_ROLE)),
-                 db: Session = Depends(db_session)) -> dict[str, Any]:
+                 db: Session = DB) -> dict[str, Any]:
     """The ``t`` line to the captured pose, as fast as the patient's speed limits allow."""
     limits = patient_limits(get_patient(db, body.patient_id)) if body.patient_id is not None else ENVELOPE
     femur, tibia = round(body.to.femur_deg, 1), round(body.to.tibia_deg, 1)

@@ -19,7 +19,7 @@ from rehap_gateway.api.keys import validate_device_id
 from rehap_gateway.api.models import TERMINAL_JOB_STATES, Cancel, Estop, StartJob
 
 from .. import audit
-from ..auth import ANY_ROLE, Principal, Require, RequireOnOwnThreads, db_session
+from ..auth import ANY_ROLE, Principal, Require, RequireOnOwnThreads, DB
 from ..control import hub_of
 from ..db.models import Run
 from ..errors import ApiError, refusal_error
@@ -84,19 +84,19 @@ def _present(request: Request, device_id: str) -> DeviceView:
 
 @router.get("", response_model=list[DeviceOut])
 def list_devices(request: Request, _who: Principal = Depends(Require(*ANY_ROLE)),
-                 db: Session = Depends(db_session)) -> list[DeviceOut]:
+                 db: Session = DB) -> list[DeviceOut]:
     return [_out(v, db, request.app.state.recorder.unknown_jobs) for v in hub_of(request).views()]
 
 
 @router.get("/{device_id}", response_model=DeviceOut)
 def read_device(device_id: str, request: Request, _who: Principal = Depends(Require(*ANY_ROLE)),
-                db: Session = Depends(db_session)) -> DeviceOut:
+                db: Session = DB) -> DeviceOut:
     return _out(_present(request, device_id), db, request.app.state.recorder.unknown_jobs)
 
 
 @router.post("/{device_id}/runs", response_model=RunOut, status_code=status.HTTP_201_CREATED)
 def start_run(device_id: str, body: RunStart, request: Request, who: Principal = Depends(Require("therapist")),
-              db: Session = Depends(db_session)) -> RunOut:
+              db: Session = DB) -> RunOut:
     """Runs a routine version for a patient, with the patient's limits (the gateway compiles it again).
 
     The webapp names the job (``web-<uuid>``) and stores the run (``starting``) before it asks the

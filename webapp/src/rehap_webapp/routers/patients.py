@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session
 
 from rehap_routines.limits import DEFAULT_LIMITS, Limits
 
-from ..auth import ANY_ROLE, Principal, Require, db_session
+from ..auth import ANY_ROLE, Principal, Require, DB
 from ..capacity import assess
 from ..db.models import Patient, Run
 from ..errors import ApiError
@@ -74,13 +74,13 @@ def get_patient(db: Session, patient_id: int) -> Patient:
 
 
 @router.get("", response_model=list[PatientOut])
-def list_patients(_who: Principal = Depends(Require(*ANY_ROLE)), db: Session = Depends(db_session)) -> list[PatientOut]:
+def list_patients(_who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> list[PatientOut]:
     return [out(p) for p in db.scalars(select(Patient).order_by(Patient.id))]
 
 
 @router.post("", response_model=PatientOut, status_code=status.HTTP_201_CREATED)
 def create_patient(body: PatientIn, _who: Principal = Depends(Require("therapist")),
-                   db: Session = Depends(db_session)) -> PatientOut:
+                   db: Session = DB) -> PatientOut:
     _checked(body)
     now = time.time()
     patient = Patient(name=body.name, identifier=body.identifier, height_m=body.height_m, weight_kg=body.weight_kg,
@@ -92,13 +92,13 @@ def create_patient(body: PatientIn, _who: Principal = Depends(Require("therapist
 
 @router.get("/{patient_id}", response_model=PatientOut)
 def read_patient(patient_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
-                 db: Session = Depends(db_session)) -> PatientOut:
+                 db: Session = DB) -> PatientOut:
     return out(get_patient(db, patient_id))
 
 
 @router.put("/{patient_id}", response_model=PatientOut)
 def update_patient(patient_id: int, body: PatientIn, _who: Principal = Depends(Require("therapist")),
-                   db: Session = Depends(db_session)) -> PatientOut:
+                   db: Session = DB) -> PatientOut:
     patient = get_patient(db, patient_id)
     _checked(body)
     for field in ("name", "identifier", "height_m", "weight_kg", "side", "notes"):
@@ -111,7 +111,7 @@ def update_patient(patient_id: int, body: PatientIn, _who: Principal = Depends(R
 
 @router.delete("/{patient_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_patient(patient_id: int, _who: Principal = Depends(Require("therapist")),
-                   db: Session = Depends(db_session)) -> None:
+                   db: Session = DB) -> None:
     patient = get_patient(db, patient_id)
     runs = db.scalar(select(func.count()).select_from(Run).where(Run.patient_id == patient_id))
     if runs:

@@ -11,7 +11,7 @@ from fastapi import APIRouter, Depends
 from pydantic import BaseModel, ConfigDict
 from sqlalchemy.orm import Session
 
-from ..auth import ANY_ROLE, Principal, Require, db_session
+from ..auth import ANY_ROLE, Principal, Require, DB
 from ..db.models import User
 from ..errors import ApiError
 
@@ -26,7 +26,7 @@ class Preferences(BaseModel):
 
 
 @router.get("/preferences", response_model=Preferences)
-def read_preferences(who: Principal = Depends(Require(*ANY_ROLE)), db: Session = Depends(db_session)) -> Preferences:
+def read_preferences(who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> Preferences:
     user = db.get(User, who.user_id) if who.user_id is not None else None
     language = user.language if user is not None and user.language in LANGUAGES else "en"
     return Preferences(language=language)  # type: ignore[arg-type]
@@ -34,7 +34,7 @@ def read_preferences(who: Principal = Depends(Require(*ANY_ROLE)), db: Session =
 
 @router.put("/preferences", response_model=Preferences)
 def save_preferences(body: Preferences, who: Principal = Depends(Require(*ANY_ROLE)),
-                     db: Session = Depends(db_session)) -> Preferences:
+                     db: Session = DB) -> Preferences:
     user = db.get(User, who.user_id) if who.user_id is not None else None
     if user is None:
         raise ApiError(409, f"{who.name} is an API token, not a user: it has no preferences to save")

@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session
 
 from rehap_routines import ENVELOPE, CompiledRoutine, Limits, RoutineError, check
 
-from ..auth import ANY_ROLE, Principal, Require, db_session
+from ..auth import ANY_ROLE, Principal, Require, DB
 from ..db.models import Routine, RoutineVersion, Run
 from ..errors import ApiError, routine_errors
 from .patients import get_patient, patient_limits
@@ -151,7 +151,7 @@ def _name_taken(db: Session, name: str, other_than: int | None = None) -> None:
 
 
 @router.post("/check", response_model=CheckOut)
-def check_text(body: CheckIn, _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = Depends(db_session)) -> CheckOut:
+def check_text(body: CheckIn, _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> CheckOut:
     """Checks unsaved text; errors are in the answer (200), not an error status."""
     limits, against = ENVELOPE, "the device envelope"
     if body.patient_id is not None:
@@ -164,13 +164,13 @@ def check_text(body: CheckIn, _who: Principal = Depends(Require(*ANY_ROLE)), db:
 
 
 @router.get("", response_model=list[RoutineOut])
-def list_routines(_who: Principal = Depends(Require(*ANY_ROLE)), db: Session = Depends(db_session)) -> list[RoutineOut]:
+def list_routines(_who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> list[RoutineOut]:
     return [_out(r, db) for r in db.scalars(select(Routine).order_by(Routine.id))]
 
 
 @router.post("", response_model=RoutineOut, status_code=status.HTTP_201_CREATED)
 def create_routine(body: RoutineIn, who: Principal = Depends(Require("therapist")),
-                   db: Session = Depends(db_session)) -> RoutineOut:
+                   db: Session = DB) -> RoutineOut:
     compiled = compile_text(body.text)
     _name_taken(db, body.name)
     now = time.time()
@@ -188,13 +188,13 @@ def create_routine(body: RoutineIn, who: Principal = Depends(Require("therapist"
 
 @router.get("/{routine_id}", response_model=RoutineOut)
 def read_routine(routine_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
-                 db: Session = Depends(db_session)) -> RoutineOut:
+                 db: Session = DB) -> RoutineOut:
     return _out(get_routine(db, routine_id), db)
 
 
 @router.put("/{routine_id}", response_model=RoutineOut)
 def save_routine(routine_id: int, body: RoutineUpdate, who: Principal = Depends(Require("therapist")),
-                 db: Session = Depends(db_session)) -> RoutineOut:
+                 db: Session = DB) -> RoutineOut:
     """Saves a new version (the previous ones are kept)."""
     routine = get_routine(db, routine_id)
     compiled = compile_text(body.text)
@@ -217,19 +217,19 @@ def save_routine(routine_id: int, body: RoutineUpdate, who: Principal = Depends(
 
 @router.get("/{routine_id}/versions", response_model=list[VersionOut])
 def list_versions(routine_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
-                  db: Session = Depends(db_session)) -> list[VersionOut]:
+                  db: Session = DB) -> list[VersionOut]:
     return [_version_out(v) for v in get_routine(db, routine_id).versions]
 
 
 @router.get("/{routine_id}/versions/{version}", response_model=VersionOut)
 def read_version(routine_id: int, version: int, _who: Principal = Depends(Require(*ANY_ROLE)),
-                 db: Session = Depends(db_session)) -> VersionOut:
+                 db: Session = DB) -> VersionOut:
     return _version_out(get_version(db, routine_id, version))
 
 
 @router.delete("/{routine_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_routine(routine_id: int, _who: Principal = Depends(Require("therapist")),
-                   db: Session = Depends(db_session)) -> None:
+                   db: Session = DB) -> None:
     routine = get_routine(db, routine_id)
     runs = db.scalar(select(func.count()).select_from(Run).where(Run.routine_id == routine_id))
     if runs:

@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from rehap_gateway.api.models import TERMINAL_JOB_STATES, Cancel, Hold, Resume
 
-from ..auth import ANY_ROLE, Principal, Require, db_session
+from ..auth import ANY_ROLE, Principal, Require, DB
 from ..control import hub_of, send
 from ..db.models import Patient, Routine, Run
 from ..errors import ApiError
@@ -71,7 +71,7 @@ def list_runs(patient_id: int | None = None, device_id: str | None = Query(defau
               since: str | None = Query(default=None, description="ISO 8601: runs started at or after"),
               until: str | None = Query(default=None, description="ISO 8601: runs started before"),
               limit: int = Query(default=100, ge=1, le=1000), offset: int = Query(default=0, ge=0),
-              _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = Depends(db_session)) -> list[RunOut]:
+              _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> list[RunOut]:
     query = select(Run).order_by(Run.id.desc())
     if patient_id is not None:
         query = query.where(Run.patient_id == patient_id)
@@ -86,7 +86,7 @@ def list_runs(patient_id: int | None = None, device_id: str | None = Query(defau
 
 
 @router.get("/{run_id}", response_model=RunOut)
-def read_run(run_id: int, _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = Depends(db_session)) -> RunOut:
+def read_run(run_id: int, _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> RunOut:
     return run_out(get_run(db, run_id))
 
 
@@ -109,25 +109,25 @@ def _control(request: Request, db: Session, who: Principal, run_id: int, kind: A
 
 @router.post("/{run_id}/hold", response_model=RunOut)
 def hold(run_id: int, request: Request, who: Principal = Depends(Require("therapist")),
-         db: Session = Depends(db_session)) -> RunOut:
+         db: Session = DB) -> RunOut:
     return _control(request, db, who, run_id, Hold)
 
 
 @router.post("/{run_id}/resume", response_model=RunOut)
 def resume(run_id: int, request: Request, who: Principal = Depends(Require("therapist")),
-           db: Session = Depends(db_session)) -> RunOut:
+           db: Session = DB) -> RunOut:
     return _control(request, db, who, run_id, Resume)
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut)
 def cancel(run_id: int, request: Request, who: Principal = Depends(Require("therapist")),
-           db: Session = Depends(db_session)) -> RunOut:
+           db: Session = DB) -> RunOut:
     return _control(request, db, who, run_id, Cancel)
 
 
 @router.post("/{run_id}/discomfort")
 def run_discomfort(run_id: int, request: Request, who: Principal = Depends(Require(*ANY_ROLE)),
-                   db: Session = Depends(db_session)) -> dict[str, Any]:
+                   db: Session = DB) -> dict[str, Any]:
     """The patient's "stop, it hurts": the device backs off and holds. Any signed-in user may
     press it (a patient's discomfort must always be reportable); audited with the angles."""
     from .capture import discomfort  # here: capture imports devices, which imports this module
@@ -140,7 +140,7 @@ def run_discomfort(run_id: int, request: Request, who: Principal = Depends(Requi
 def telemetry(run_id: int, format: Literal["json", "csv"] = "json",
               max_points: int | None = Query(default=None, ge=2, le=1_000_000,
                                              description="decimate to about this many rows (default: every state)"),
-              _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = Depends(db_session)) -> Any:
+              _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> Any:
     """Every state report of the run (100 Hz), or every k-th with ``max_points``; JSON or CSV."""
     get_run(db, run_id)
     rows, total = telemetry_rows(db, run_id, max_points)
@@ -157,14 +157,14 @@ def telemetry(run_id: int, format: Literal["json", "csv"] = "json",
 
 @router.get("/{run_id}/report")
 def run_report(run_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
-               db: Session = Depends(db_session)) -> dict[str, Any]:
+               db: Session = DB) -> dict[str, Any]:
     """Repetitions, range of motion reached and tracking error per link, faults, duration."""
     return report(db, get_run(db, run_id))
 
 
 @router.get("/{run_id}/fhir")
 def run_fhir(run_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
-             db: Session = Depends(db_session)) -> Response:
+             db: Session = DB) -> Response:
     """The run as an HL7 FHIR R4 Bundle (Patient, Device, Procedure, Observations)."""
     run = get_run(db, run_id)
     patient = db.get(Patient, run.patient_id)

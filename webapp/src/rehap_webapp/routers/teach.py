@@ -22,7 +22,7 @@ from sqlalchemy.orm import Session
 
 from rehap_routines import Pose
 
-from ..auth import Principal, Require, db_session
+from ..auth import Principal, Require, DB
 from ..capacity import link_lengths
 from ..errors import ApiError
 from ..teach import TeachPatient, TeachServer, TeachView
@@ -101,7 +101,7 @@ class ReplayIn(ViewIn):
 
 @router.post("/api/teach/session")
 async def open_session(body: SessionIn, request: Request, who: Principal = Depends(THERAPIST),
-                       db: Session = Depends(db_session)) -> dict[str, Any]:
+                       db: Session = DB) -> dict[str, Any]:
     """Opens a teach view for a patient (link lengths, limits) with the editor's routine."""
     patient = get_patient(db, body.patient_id)
     lengths = link_lengths(patient.height_m)
