@@ -40,7 +40,8 @@ def test_the_device_holds_then_faults_and_the_run_ends_interrupted(rig: Rig) -> 
     done = rig.wait_run(run["id"], lambda r: r["state"] in ("completed", "failed", "interrupted", "cancelled"), 90,
                         "the end")
     assert done["state"] == "interrupted", done
-    assert rig.device()["state"] == "fault"
+    # the webapp's view of the device follows its live states (batched, ~0.1 s behind)
+    assert wait_for(lambda: rig.device()["state"] == "fault", 10), rig.device()
     since = rig.gateway_records_after(before[-1]["seq"], 10_000)
     assert not any(r["job_id"] for r in since)  # no job on the new gateway
     assert {r["state"] for r in since if r["topic"] == "state"} == {"fault"}  # never moving again by itself
