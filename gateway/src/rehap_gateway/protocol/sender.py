@@ -274,7 +274,8 @@ class HostSender:
             self.counters.timeouts += 1
             self._rto_ms = RETRANSMIT_MAX_MS if self._rto_ms >= RETRANSMIT_MAX_MS // 2 else self._rto_ms * 2
             self._resend_all(now_ms)
-        if self._heartbeat_due(now_ms) and not self._pending and not self.window_full:
+        heartbeat_at = self._heartbeat_at_ms()
+        if heartbeat_at is not None and now_ms >= heartbeat_at:
             heartbeat = HostHeartbeat(host_time_ms=now_ms & 0xFFFFFFFF)
             self._pending.append((self._take_ticket(), heartbeat, heartbeat.encode()))
             self.counters.heartbeats_sent += 1
@@ -282,11 +283,7 @@ class HostSender:
 
     def next_deadline_ms(self) -> int | None:
         """When :meth:`poll` has something to do next, or None (no session)."""
-        heartbeat_at = self._heartbeat_at_ms()
-        resend_at = self._resend_at_ms()
-        if resend_at is None or heartbeat_at is None:
-            return heartbeat_at if resend_at is None else resend_at
-        return min(resend_at, heartbeat_at)
+        return min((at for at in (self._heartbeat_at_ms(), self._resend_at_ms()) if at is not None), default=None)
 
     # ------------------------------------------------------------ inside
 
@@ -323,14 +320,6 @@ class HostSender:
         if self._send_heartbeats and all(type(item.message) is HostHeartbeat for item in self._in_flight):
             at = max(at, self._timer_start_ms + HEARTBEAT_PERIOD_MS)
         return at
-
-    def _heartbeat_due(self, now_ms: int) -> bool:
-        return (
-            self._send_heartbeats
-            and self.is_open
-            and self._last_write_ms is not None
-            and now_ms - self._last_write_ms >= HEARTBEAT_PERIOD_MS
-        )
 
     def _pump(self, now_ms: int) -> None:
         while self._pending and not self.window_full:
