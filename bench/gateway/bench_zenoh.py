@@ -253,6 +253,9 @@ def run_micro(reports: int, db: str) -> dict[str, float]:
         # no transport: nothing is written; reports take the reader thread's path (off_loop) as in the gateway
         link = DeviceLink(connection._on_message, lambda reason: None, off_loop=connection._off_loop)
         connection._link = link
+        # The calls below are the reader thread's (its shortcut for a lone
+        # report frame); what it hands to the loop, the loop delivers.
+        link._loop, link._loop_thread = asyncio.get_running_loop(), -1
         connection.state = ConnectionState.CONNECTED
         connection.identity = DeviceIdentity(1, "bench", PROTOCOL_HASH, 16, 8)
         service.control.on_connected(connection.identity, None)
@@ -468,7 +471,8 @@ def main() -> int:
     if micro:
         print(f"per-report floor, back to back in one process (the real DeviceLink -> GatewayService -> "
               f"GatewayServer path, Recorder + Zenoh put): {micro['cpu_us_per_report']:.0f} us CPU of the process, "
-              f"{micro['path_thread_us_per_report_min']:.0f} us on the calling thread (least-disturbed chunk)")
+              f"{micro['path_thread_us_per_report_min']:.0f} us on the calling thread (least-disturbed chunk); "
+              f"{micro['delivered']} of {micro['reports']} reports reached the subscriber")
     return 0
 
 

@@ -6,6 +6,7 @@ device, PROTOCOL §5.2) with filler on a noisy line."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 
 import pytest
 
@@ -157,3 +158,82 @@ def test_each_message_is_delivered_with_what_its_own_frame_acknowledged():
     link._on_data(encode_message_frame(11, report()) + encode_message_frame(13, Ack()))
     assert seen == [("state_report", before), ("ack", second)], seen
     assert before < first < second == link.sender.acknowledged_through
+
+
+def _feed_on_another_thread(link, data):
+    """Calls the link as its reader thread does (the shortcut is only taken off the loop)."""
+    import threading
+
+    failure = []
+
+    def read():
+        try:
+            link._on_data(data)
+        except BaseException as exc:  # noqa: BLE001 - handed to the test
+            failure.append(exc)
+
+    thread = threading.Thread(target=read)
+    thread.start()
+    thread.join(5)
+    assert not failure, failure
+
+
+def _open_link_with_off_loop(now, taken, on_message):
+    link = DeviceLink(on_message, lambda r: None, clock=lambda: now[0],
+                      off_loop=lambda m, t: taken.append((m, t)) or True)
+    link._loop_thread = -1  # "the loop" is no thread of this test: every call is the reader thread's
+    link.transport = _FakeTransport()
+    link.sender.start_session(now[0], first_seq=10)
+    link.sender.data_to_send()
+    link.sender.on_device_frame(11, 0x82, now[0])  # identify answered: the device expects 11
+    return link
+
+
+def test_a_plain_report_read_alone_takes_the_shortcut_with_the_general_paths_result():
+    """One whole report frame, nothing buffered, nothing in flight: taken
+    off the loop as the general path would, the same report and counters."""
+    from test_position import report
+
+    now = [1000]
+    taken, delivered = [], []
+    link = _open_link_with_off_loop(now, taken, lambda m, t: delivered.append(m))
+    frame = encode_message_frame(11, dataclasses.replace(report(), bad_frames=3))
+    _feed_on_another_thread(link, frame)
+    assert len(taken) == 1 and not delivered
+    assert taken[0] == (decode_frame(FrameDecoder().feed(frame)[0]), 1000)
+    assert link.counters.messages == 1 and link.off_loop_messages == 1
+    assert link.decoder.counters.frames == 1 and link.last_rx_ms == 1000
+    # the same bytes split in two reads take the general path: the same outcome
+    now[0] = 1010
+    _feed_on_another_thread(link, frame[:7])
+    _feed_on_another_thread(link, frame[7:])
+    assert len(taken) == 2 and taken[1] == (taken[0][0], 1010)
+    assert link.counters.messages == 2 and link.decoder.counters.frames == 2
+
+
+def test_a_report_that_acknowledges_a_command_takes_the_general_path():
+    """With a command in flight the report's seq byte acknowledges it: the
+    sender must see the frame, so the shortcut is not taken."""
+    from test_position import report
+
+    now = [1000]
+    taken = []
+    link = _open_link_with_off_loop(now, taken, lambda m, t: None)
+    ticket = link.submit(HostHeartbeat(host_time_ms=1))  # seq 11
+    assert not link.acknowledged(ticket)
+    _feed_on_another_thread(link, encode_message_frame(12, report()))
+    assert link.acknowledged(ticket), "the report's frame acknowledged the command"
+    assert len(taken) == 1 and link.counters.messages == 1
+
+
+def test_a_corrupted_report_read_alone_is_counted_as_the_general_path_counts_it():
+    from test_position import report
+
+    now = [1000]
+    taken = []
+    link = _open_link_with_off_loop(now, taken, lambda m, t: None)
+    frame = bytearray(encode_message_frame(11, report()))
+    frame[20] ^= 0x40
+    _feed_on_another_thread(link, bytes(frame))
+    assert not taken and link.counters.messages == 0
+    assert link.decoder.counters.bad_crc == 1, "the shortcut refused it; the decoder's rules counted it"

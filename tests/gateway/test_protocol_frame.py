@@ -130,3 +130,25 @@ def test_crc16_ok_holds_exactly_for_data_followed_by_its_crc(data, other, flip):
     corrupted = bytearray(good)
     corrupted[flip // 8 % len(good)] ^= 1 << flip % 8
     assert not crc16_ok(corrupted)  # CRC-16 detects every single-bit error
+
+
+@given(st.one_of(frames.map(lambda f: encode_frame(*f)), st.binary(max_size=MAX_PAYLOAD_BYTES + 10)),
+       st.binary(max_size=8))
+@settings(max_examples=300)
+def test_feed_whole_takes_exactly_a_lone_good_frame_and_counts_it_as_feed_does(data, before):
+    """The reader's shortcut: it takes ``data`` only when nothing is
+    buffered and ``data`` is one whole good frame, counted as :meth:`feed`
+    counts it; otherwise it takes and counts nothing."""
+    shortcut, general = FrameDecoder(), FrameDecoder()
+    shortcut.feed(before)
+    general.feed(before)
+    counters = shortcut.counters.as_dict()
+    buffered = shortcut.buffered
+    frames_fed = general.feed(data)
+    if shortcut.feed_whole(data):
+        assert buffered == 0 and len(frames_fed) == 1 and general.buffered == 0
+        assert frames_fed[0].payload == bytes(data[2:-3]) and frames_fed[0].seq == data[1]
+        assert shortcut.counters.as_dict() == general.counters.as_dict()
+    else:
+        assert shortcut.counters.as_dict() == counters and shortcut.buffered == buffered
+        assert shortcut.feed(data) == frames_fed and shortcut.counters.as_dict() == general.counters.as_dict()

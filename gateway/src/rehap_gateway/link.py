@@ -54,6 +54,8 @@ from .protocol import (
     decode_frame,
     encode_frame,
 )
+from .protocol.frame import MIN_FRAME_BYTES
+from .protocol.report_fast import STATE_REPORT_PAYLOAD_BYTES, STATE_REPORT_TYPE, decode_state_report
 
 __all__ = ["DEFAULT_BAUDRATE", "FORBIDDEN_BAUDRATE", "DeviceLink", "LinkClosed", "LinkError", "SerialTransport", "monotonic_ms"]
 
@@ -63,6 +65,7 @@ log = logging.getLogger(__name__)
 DEFAULT_BAUDRATE = 115200
 FORBIDDEN_BAUDRATE = 1200
 _READ_CHUNK = 4096
+_STATE_REPORT_FRAME_BYTES = STATE_REPORT_PAYLOAD_BYTES + MIN_FRAME_BYTES  # the frame's overhead is its minimum size
 _READ_TIMEOUT_S = 0.02  # the reader thread's poll period (ports without a file descriptor only)
 _WRITE_TIMEOUT_S = 0.25
 _IDLE_POLL_S = 0.025  # the poll step's period while the sender has no session
@@ -492,6 +495,8 @@ class DeviceLink:
             return
         now = self._clock()
         on_loop = self._on_loop_thread()
+        if not on_loop and self._off_loop is not None and self._take_plain_report(data, now):
+            return
         to_loop: list[tuple[DeviceMessage, int, int]] = []
         with self.lock:
             frames = self.decoder.feed(data)
@@ -537,6 +542,46 @@ class DeviceLink:
                 self._loop.call_soon_threadsafe(self._deliver, to_loop)
             except RuntimeError:  # the loop is closed: nobody to tell
                 pass
+
+    def _take_plain_report(self, data: bytes, now: int) -> bool:
+        """The reader thread's shortcut for what nearly every read is: one
+        whole state report frame, nothing buffered, and a sender with
+        nothing in flight or waiting (so the frame acknowledges nothing, no
+        deadline moves, nothing is written: :meth:`_on_data`'s bookkeeping
+        would change nothing but the counters kept here). False: not such a
+        read, nothing taken; the general path does it all."""
+        if len(data) != _STATE_REPORT_FRAME_BYTES or data[2] != STATE_REPORT_TYPE:
+            return False
+        sender = self.sender
+        with self.lock:
+            if not sender.idle or not self.decoder.feed_whole(data):
+                return False
+            self.last_rx_ms = now
+            try:
+                report = decode_state_report(data[2:-3])
+            except DecodeError:
+                self.counters.undecodable += 1
+                return True
+            self.counters.messages += 1
+            if self._device_bad_frames is not None and report.bad_frames != self._device_bad_frames:
+                self._noisy_until_ms = now + NOISY_HOLD_MS
+            self._device_bad_frames = report.bad_frames
+            acked = sender.acknowledged_through
+        if self._posted == self._delivered:
+            try:
+                if self._off_loop(report, now):
+                    self.off_loop_messages += 1
+                    return True
+            except Exception:  # noqa: BLE001 - a listener's bug must not kill the link
+                log.exception("device message listener failed on %s (reader thread)", report.NAME)
+                return True
+        if self._loop is not None:
+            self._posted += 1
+            try:
+                self._loop.call_soon_threadsafe(self._deliver, [(report, now, acked)])
+            except RuntimeError:  # the loop is closed: nobody to tell
+                pass
+        return True
 
     def _deliver(self, batch: list[tuple[DeviceMessage, int, int]]) -> None:
         for message, now, acked in batch:

@@ -30,14 +30,12 @@ __all__ = ["LiveState"]
 _FAULTS: dict[int, dict[str, Any]] = {}  # fault code -> its FaultInfo as a dict (a handful of codes)
 
 
-def _fault(code: int) -> dict[str, Any] | None:
-    if not code:
-        return None
+def _fault(code: int) -> dict[str, Any]:
     fault = _FAULTS.get(code)
     if fault is None:
         info = fault_info(code)
         assert info is not None
-        fault = _FAULTS[code] = info.model_dump()
+        fault = _FAULTS[int(code)] = info.model_dump()
     return fault
 
 
@@ -73,7 +71,7 @@ class LiveState:
             "device_time_us": self.device_time_us,
             "received_unix_ns": self.received_unix_ns,
             "state": _STATE_NAMES[r.state],
-            "fault": _fault(int(r.fault_code)),
+            "fault": _fault(r.fault_code) if r.fault_code else None,
             "queue_credits": r.queue_credits,
             "segment_id": r.segment_id,
             "segment_elapsed_ms": r.segment_elapsed_ms,

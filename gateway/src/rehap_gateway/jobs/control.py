@@ -55,8 +55,8 @@ class DeviceControl:
         self._rejections_seen = 0
         self._waiters: list[asyncio.Future] = []
         self._report_listeners: list[Callable[[StateReport], None]] = []
-        # per report listener: (gate, handler) for the link's reader thread, or None (loop only)
-        self._report_off_loop: list[tuple[Callable[[StateReport], bool], Callable[[StateReport], None]] | None] = []
+        # per report listener: (gate, handler or None) for the link's reader thread, or None (loop only)
+        self._report_off_loop: list[tuple[Callable[[StateReport], bool], Callable[[StateReport], None] | None] | None] = []
         self._event_listeners: list[Callable[[Event], None]] = []
         self._link_listeners: list[Callable[[str, object], None]] = []
         self._next_segment_id = 1
@@ -70,13 +70,17 @@ class DeviceControl:
                   off_loop: Callable[[StateReport], None] | None = None,
                   off_loop_gate: Callable[[StateReport], bool] | None = None) -> None:
         """``fn(report)`` on the event loop for every report. A listener with
-        ``off_loop`` lets reports skip the loop: for a report that
-        ``off_loop_gate`` (default: always) passes — called on the link's
-        reader thread, it must only look — ``off_loop(report)`` runs there
-        instead of ``fn``. One listener without it keeps every report on
-        the loop (so does a command waiting for a report)."""
+        ``off_loop`` or ``off_loop_gate`` lets reports skip the loop: for a
+        report that ``off_loop_gate`` (default: always) passes — called on
+        the link's reader thread, it must only look — ``off_loop(report)``
+        runs there instead of ``fn`` (a gate alone: such a report needs
+        nothing from this listener). One listener with neither keeps every
+        report on the loop (so does a command waiting for a report)."""
         self._report_listeners.append(fn)
-        self._report_off_loop.append(None if off_loop is None else (off_loop_gate or (lambda report: True), off_loop))
+        if off_loop is None and off_loop_gate is None:
+            self._report_off_loop.append(None)
+        else:
+            self._report_off_loop.append((off_loop_gate or (lambda report: True), off_loop))
 
     def on_event(self, fn: Callable[[Event], None]) -> None:
         self._event_listeners.append(fn)
@@ -147,7 +151,7 @@ class DeviceControl:
         if isinstance(message, StateReport):
             self.report = message
             for entry in list(self._report_off_loop):
-                if entry is not None:
+                if entry is not None and entry[1] is not None:
                     entry[1](message)
 
     # commands ----------------------------------------------------------

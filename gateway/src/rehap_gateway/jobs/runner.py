@@ -71,10 +71,6 @@ def new_instance_id() -> str:
     return secrets.token_hex(6)
 
 
-def _ignore(report: StateReport) -> None:
-    pass
-
-
 class JobRunner:
     """Runs one job at a time on the device behind ``control``.
     ``on_job(job, transition)`` hears every transition (``transition`` True)
@@ -93,7 +89,7 @@ class JobRunner:
         self._host_stall = False
         self._resistance_seen = False
         self._stale_motion = False
-        control.on_report(self._on_report, off_loop=_ignore, off_loop_gate=self._idle_for)
+        control.on_report(self._on_report, off_loop_gate=self._idle_for)
         control.on_event(self._on_event)
         control.on_link(self._on_link)
 

@@ -128,6 +128,17 @@ class FrameDecoder:
         """Good frames completed by ``data``, in order (errors only counted)."""
         return [event for event in self.events(data) if isinstance(event, Frame)]
 
+    def feed_whole(self, data: bytes) -> bool:
+        """Takes ``data`` only if it is the usual read: nothing buffered and
+        exactly one whole good frame (counted, as :meth:`feed` would).
+        False: nothing was taken or counted; :meth:`feed` it instead."""
+        size = len(data)
+        if self._buffer or self._hunting or not MIN_FRAME_BYTES <= size <= MAX_FRAME_BYTES \
+                or data[0] != size or data[-1] != SYNC or not crc16_ok(data[:-1]):
+            return False
+        self.counters.frames += 1
+        return True
+
     def events(self, data: bytes | bytearray | memoryview) -> list[Frame | FrameError]:
         """Every good frame and every rejected candidate completed by
         ``data``, in the order the rules of §2.3 meet them."""

@@ -139,7 +139,13 @@ class HostSender:
     @property
     def is_open(self) -> bool:
         """A session is open: commands may be submitted."""
-        return self._started and not self._opening
+        return self._started and not self._opening and not self._in_flight and not self._pending
+
+    @property
+    def idle(self) -> bool:
+        """An open session with nothing in flight or waiting: a device frame
+        now acknowledges nothing and :meth:`on_device_frame` changes nothing."""
+        return self._started and not self._opening and not self._in_flight and not self._pending
 
     @property
     def in_flight(self) -> int:
