@@ -170,6 +170,21 @@ def test_a_clean_restart_numbers_on_without_a_hole_and_a_lagging_flusher_never_h
         assert rec.record(make_state(0))[0].seq == 11
 
 
+def test_every_commit_leaves_the_reservation_ahead_of_every_seq_handed_out_renewing_it_only_when_half_used(tmp_path) -> None:
+    renewals = 0
+    with Recorder(tmp_path / "r.db", device_id="d", reserve_seqs=40, background_flush=False) as rec:
+        with sqlite3.connect(tmp_path / "r.db") as db:
+            previous = None
+            for batch in range(30):
+                last = [rec.record(make_state(i))[0].seq for i in range(7)][-1]
+                rec.flush()
+                reserved = int(db.execute("SELECT value FROM meta WHERE key = 'seq_reserved'").fetchone()[0])
+                assert reserved >= last, (batch, reserved, last)
+                renewals += reserved != previous
+                previous = reserved
+    assert 4 <= renewals <= 12, f"210 seqs, 40 reserved at a time, renewed at half: {renewals} reservations"
+
+
 def test_a_closed_recorder_refuses_more_records(tmp_path) -> None:
     rec = Recorder(tmp_path / "r.db", device_id="d")
     rec.close()

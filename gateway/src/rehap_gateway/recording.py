@@ -17,15 +17,16 @@ Numbering never goes back, even across a crash: a message is published
 as soon as it is stamped, before its batch is committed, so a crash can
 lose seqs that subscribers (the webapp) have already seen and stored. The
 recorder therefore reserves seqs durably ahead of use (``seq_reserved`` in
-``meta``: each commit reserves ``reserve_seqs`` past the newest; a stamp
-beyond the reservation waits for one to be committed), and a restarted
+``meta``: a commit that finds less than half of ``reserve_seqs`` left
+reserves ``reserve_seqs`` past the newest, so most commits write records
+only; a stamp beyond the reservation waits for one to be committed), and a restarted
 recorder numbers on after the reservation. A crash leaves a hole of at most
 ``reserve_seqs`` in the numbering (what a follower reports as a gap: the
 last batch may have been lost), never two messages with one seq.
 
 Retention is bounded by count and by age (:class:`Retention`); the oldest
-records go first, the newest ``seq`` is kept in ``meta`` so numbering never
-restarts even if everything was pruned. The ``runs`` table indexes each
+records go first; the reservation (never below the newest ``seq``) stays
+in ``meta``, so numbering never restarts even if everything was pruned. The ``runs`` table indexes each
 job's first and last ``seq``, its start and end and its final state.
 """
 
@@ -156,6 +157,7 @@ class Recorder:
                     raise RecordingError(f"{self.path} records device {stored!r}, not {device_id!r}: use another --db")
             row = self._db.execute("SELECT MAX(seq) FROM records").fetchone()
             # numbering goes on after every seq a previous run may have handed out
+            # (meta last_seq: what recordings before the reservation-only commits kept)
             self._last_seq = max(int(row[0] or 0), int(self._meta("last_seq") or 0),
                                  int(self._meta("seq_reserved") or 0))
             self._reserved = self._last_seq
@@ -248,8 +250,9 @@ class Recorder:
                             " state = COALESCE(excluded.state, runs.state)",
                             (job_id, first, last, started, ended, state),
                         )
-                    self._set_meta("last_seq", str(last_seq))
-                    reserved = self._reserve_in_transaction(last_seq)
+                    # the reservation already covers last_seq; renewed when half used
+                    low = self._reserved - last_seq < max(1, self.reserve_seqs // 2)
+                    reserved = self._reserve_in_transaction(last_seq) if low else None
             except BaseException:
                 with self._queue_lock:  # nothing was written: put it back, in order, for the next try
                     self._pending[:0] = batch
@@ -262,7 +265,8 @@ class Recorder:
                             newer[4] = newer[4] or run[4]
                             newer[3] = newer[3] or run[3]
                 raise
-            self._note_reserved(reserved)
+            if reserved is not None:
+                self._note_reserved(reserved)
             if time.monotonic() - self._last_prune >= self.retention.prune_every_s:
                 self._prune_locked()
 
