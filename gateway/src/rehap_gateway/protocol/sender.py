@@ -139,7 +139,7 @@ class HostSender:
     @property
     def is_open(self) -> bool:
         """A session is open: commands may be submitted."""
-        return self._started and not self._opening and not self._in_flight and not self._pending
+        return self._started and not self._opening
 
     @property
     def idle(self) -> bool:
