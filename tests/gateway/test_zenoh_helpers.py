@@ -178,3 +178,5 @@ def wait_subscribed(rig: "Rig", *topics: str, timeout_s: float = 10.0) -> None:
         assert wait_for(lambda: publisher.matching_status.matching, timeout_s), f"no subscriber on {topic}"
         if topic == "states":  # and the server has heard so (its matching listener, then its loop)
             assert wait_for(lambda: rig.server._states_wanted, timeout_s), "the server does not batch states"
+        if topic == "state":  # likewise (its matching listener)
+            assert wait_for(lambda: rig.server._state_heard, timeout_s), "the server does not put states"

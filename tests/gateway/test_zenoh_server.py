@@ -26,6 +26,23 @@ def test_state_reaches_a_subscriber_stamped_with_seq_and_device(rig: Rig) -> Non
     client.close()
 
 
+def test_a_state_nobody_subscribes_to_is_recorded_not_put_and_a_subscriber_that_comes_gets_them(rig: Rig) -> None:
+    for i in range(5):
+        rig.emit(make_state(i))
+    assert rig.server.unheard_states == 5
+    client = GatewayClient(rig.client_session(), DEVICE)
+    got: list[State] = []
+    client.on_state(got.append)
+    wait_subscribed(rig, "state")
+    for i in range(5, 10):
+        rig.emit(make_state(i))
+    assert wait_for(lambda: len(got) == 5)
+    assert [s.seq for s in got] == list(range(6, 11)) and rig.server.unheard_states == 5
+    assert len(rig.server.recorder.read(after_seq=0).payloads) == 10, "every state recorded, heard or not"
+    client.close()
+    assert wait_for(lambda: not rig.server._state_heard), "the last subscriber went"
+
+
 def test_a_command_gets_a_typed_accepted_reply(rig: Rig) -> None:
     client = GatewayClient(rig.client_session(), DEVICE)
     reply = client.command(StartJob(routine="a10", limits=DEFAULT_LIMITS, job_id="j7", request_id="r1"), timeout_s=3)

@@ -16,7 +16,9 @@
   bench/gateway/qos_delivery.py);
 - while anyone subscribes to ``states`` (Zenoh's matching status), the
   state payloads also go there in batches (``state_batch.py``); nobody
-  subscribed, it costs nothing;
+  subscribed, it costs nothing. Likewise a ``state`` nobody subscribes to
+  is recorded but not put (``unheard_states`` counts them): the webapp
+  follows ``states``, and a put is a third of a report's cost in the gateway;
 - the ``cmd`` queryable parses a :class:`~.models.Command`, awaits the
   service's ``command()`` on the service's event loop and replies with a
   :class:`~.models.CommandReply` (a payload that is not a command is refused
@@ -114,6 +116,8 @@ class GatewayServer:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._states: zenoh.Publisher | None = None
         self._states_wanted = False  # someone subscribes to `states` (set by Zenoh's matching listener)
+        self._state_heard = False  # and to `state` (likewise)
+        self.unheard_states = 0  # state messages recorded but not put: nobody subscribed
         self._batcher = StateBatcher()
         self._states_timer: asyncio.TimerHandle | None = None
         self.published = 0
@@ -141,6 +145,9 @@ class GatewayServer:
             ),
         }
         self._declared.extend(self._publishers.values())
+        state = self._publishers["state"]
+        self._declared.append(state.declare_matching_listener(self._on_state_matching))
+        self._state_heard = state.matching_status.matching
         self._states = self.session.declare_publisher(
             self.keys.states, encoding=_NDJSON, reliability=reliable, congestion_control=zenoh.CongestionControl.DROP,
         )
@@ -196,15 +203,25 @@ class GatewayServer:
         if topic != "state":
             self._put_states(self._batcher.take())  # the states before it go first
         _, payload = self._stamp.record(message)
-        publisher.put(payload)
-        if topic == "state" and self._states_wanted:
-            self._put_states(self._batcher.add(payload))
+        if topic != "state":
+            publisher.put(payload)
+        else:
+            if self._state_heard:
+                publisher.put(payload)
+            else:
+                self.unheard_states += 1
+            if self._states_wanted:
+                self._put_states(self._batcher.add(payload))
         with self._published_lock:
             self.published += 1
 
     def _put_states(self, batch: bytes | None) -> None:
         if batch is not None and self._states is not None:
             self._states.put(batch)
+
+    def _on_state_matching(self, status: Any) -> None:
+        """On Zenoh's thread: a first subscriber to ``state`` came, or the last went."""
+        self._state_heard = status.matching
 
     def _on_states_matching(self, status: Any) -> None:
         """On Zenoh's thread: a first subscriber to ``states`` came, or the last went."""
