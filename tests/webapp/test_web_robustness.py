@@ -222,3 +222,29 @@ def test_the_recorder_never_follows_live_only_when_a_runs_start_cannot_be_found(
     finally:
         recorder.close()
     assert Client.asked == 3 and Client.follow_after == 0  # from the start of the recording, not live
+
+
+def test_more_requests_than_pool_connections_all_answer_instead_of_waiting_out_the_pool_timeout(tmp_path, monkeypatch) -> None:
+    """A sync endpoint's session keeps its connection until its response is
+    validated on a worker thread; with every worker waiting for a connection
+    nothing moved until the pool's 30 s timeout (every REST call hung at 20
+    devices). Admitting fewer requests than the pool has connections keeps
+    one free: 60 requests at once on a 2-connection pool all answer."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from rehap_webapp.db.engine import Database
+
+    monkeypatch.setitem(Database.__init__.__kwdefaults__, "pool_size", 2)
+    monkeypatch.setitem(Database.__init__.__kwdefaults__, "max_overflow", 0)
+    w = make_web(tmp_path / "pool", zenoh=None)
+    try:
+        assert w.app.state.db.connections == 2
+        auth = {"Authorization": f"Bearer {w.token('observer')}"}
+        started = time.monotonic()
+        with ThreadPoolExecutor(60) as pool:
+            codes = list(pool.map(lambda _: w.anon.get("/api/patients", headers=auth).status_code, range(60)))
+        elapsed = time.monotonic() - started
+        assert codes == [200] * 60, codes
+        assert elapsed < 15, f"{elapsed:.1f} s: requests waited for the pool's timeout"
+    finally:
+        w.close()

@@ -18,6 +18,7 @@ from fastapi.responses import HTMLResponse
 
 from rehap_gateway.api.zenoh_config import ZenohSettings
 
+from .admission import Admission, admission_limit
 from .auth import Throttle
 from .bodylimit import BodyLimit
 from .db.engine import Database
@@ -78,6 +79,7 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
         app.state.hub.add_listener(app.state.live.publish)
     app.state.teach = TeachServer(device_state=teach_router.device_pose_reader(app.state.hub))
     install_handlers(app)
+    app.add_middleware(Admission, limit=admission_limit(db.connections, devices.ESTOP_THREADS))
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # before routing and authentication
     for module in (auth, preferences, patients, routines, devices, runs, capture):
         app.include_router(module.router)

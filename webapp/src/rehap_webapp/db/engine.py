@@ -49,6 +49,7 @@ class Database:
 
     def __init__(self, url: str, *, pool_size: int = POOL_SIZE, max_overflow: int = POOL_OVERFLOW) -> None:
         self.url = url
+        self._pool_size, self._max_overflow = pool_size, max_overflow
         parsed = make_url(url)
         self.is_sqlite = parsed.get_backend_name() == "sqlite"
         self.in_memory = self.is_sqlite and parsed.database in (None, "", ":memory:")
@@ -75,6 +76,11 @@ class Database:
         """A session whose work is committed together or not at all."""
         with self.sessions() as session, session.begin():
             yield session
+
+    @property
+    def connections(self) -> int | None:
+        """The most connections the pool hands out at once (None: an in-memory database, no pool)."""
+        return None if self.in_memory else self._pool_size + self._max_overflow
 
     def dedicated(self) -> "Database":
         """The same database through a connection of its own, for a writer

@@ -171,7 +171,8 @@ def start_run(device_id: str, body: RunStart, request: Request, who: Principal =
                    refusal=reply.refusal, run_id=run.id, job_id=job_id)
 
 
-_ESTOP_THREADS = ThreadPoolExecutor(max_workers=8, thread_name_prefix="rehap-estop")  # never the shared pool
+ESTOP_THREADS = 8  # each may hold a pool connection: the admission limit leaves them that many
+_ESTOP_THREADS = ThreadPoolExecutor(max_workers=ESTOP_THREADS, thread_name_prefix="rehap-estop")  # never the shared pool
 
 
 @router.post("/{device_id}/estop")
