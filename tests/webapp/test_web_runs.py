@@ -127,6 +127,9 @@ def test_hold_resume_cancel_and_the_wrong_state_answers_409(live_web, stack) -> 
     patient, routine = _setup(client, LONG_ROUTINE)
     run = _start(client, stack.device_id, patient, routine).json()
     assert wait_for(lambda: client.get(f"/api/runs/{run['id']}").json()["state"] == "running", 10)
+    # the device's card names the run of the job it runs, in the list and alone
+    assert wait_for(lambda: (client.get(f"/api/devices/{stack.device_id}").json()["job"] or {}).get("run_id") == run["id"], 5)
+    assert [d["job"]["run_id"] for d in client.get("/api/devices").json()] == [run["id"]]
     busy = _start(client, stack.device_id, patient, routine)
     assert busy.status_code == 409 and busy.json()["refusal"] == "job_active"
     assert client.post(f"/api/runs/{run['id']}/resume").status_code == 409  # it is not held

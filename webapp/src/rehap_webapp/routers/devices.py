@@ -11,7 +11,7 @@ from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Request, status
 from pydantic import BaseModel, ConfigDict, Field
-from sqlalchemy import select, update
+from sqlalchemy import select, tuple_, update
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
@@ -61,13 +61,21 @@ def _device_id(device_id: str) -> str:
         raise ApiError(422, str(error)) from None
 
 
-def _out(view: DeviceView, db: Session, unknown_jobs: dict[str, str]) -> DeviceOut:
+def _run_ids(db: Session, views: list[DeviceView]) -> dict[tuple[str, str], int]:
+    """(device, job) -> run id for the views' current jobs, in one query (not one per device)."""
+    keys = [(v.device_id, v.job.job_id) for v in views if v.job is not None]
+    if not keys:
+        return {}
+    rows = db.execute(select(Run.device_id, Run.job_id, Run.id).where(tuple_(Run.device_id, Run.job_id).in_(keys)))
+    return {(device_id, job_id): run_id for device_id, job_id, run_id in rows}
+
+
+def _out(view: DeviceView, run_ids: dict[tuple[str, str], int], unknown_jobs: dict[str, str]) -> DeviceOut:
     state, job = view.state, view.job
     job_out = None
     if job is not None:
-        run_id = db.scalar(select(Run.id).where(Run.device_id == view.device_id, Run.job_id == job.job_id))
         job_out = {"job_id": job.job_id, "state": job.state, "progress": job.progress, "elapsed_s": job.elapsed_s,
-                   "total_s": job.total_s, "run_id": run_id}
+                   "total_s": job.total_s, "run_id": run_ids.get((view.device_id, job.job_id))}
     return DeviceOut(id=view.device_id, present=view.present, state=state.state if state else None,
                      fault=state.fault.model_dump() if state and state.fault else None,
                      femur_deg=state.femur.position_deg if state else None,
@@ -85,13 +93,16 @@ def _present(request: Request, device_id: str) -> DeviceView:
 @router.get("", response_model=list[DeviceOut])
 def list_devices(request: Request, _who: Principal = Depends(Require(*ANY_ROLE)),
                  db: Session = DB) -> list[DeviceOut]:
-    return [_out(v, db, request.app.state.recorder.unknown_jobs) for v in hub_of(request).views()]
+    views = hub_of(request).views()
+    run_ids = _run_ids(db, views)
+    return [_out(v, run_ids, request.app.state.recorder.unknown_jobs) for v in views]
 
 
 @router.get("/{device_id}", response_model=DeviceOut)
 def read_device(device_id: str, request: Request, _who: Principal = Depends(Require(*ANY_ROLE)),
                 db: Session = DB) -> DeviceOut:
-    return _out(_present(request, device_id), db, request.app.state.recorder.unknown_jobs)
+    view = _present(request, device_id)
+    return _out(view, _run_ids(db, [view]), request.app.state.recorder.unknown_jobs)
 
 
 @router.post("/{device_id}/runs", response_model=RunOut, status_code=status.HTTP_201_CREATED)
