@@ -241,10 +241,17 @@ def test_more_requests_than_pool_connections_all_answer_instead_of_waiting_out_t
         assert w.app.state.db.connections == 2
         auth = {"Authorization": f"Bearer {w.token('observer')}"}
         started = time.monotonic()
-        with ThreadPoolExecutor(60) as pool:
-            codes = list(pool.map(lambda _: w.anon.get("/api/patients", headers=auth).status_code, range(60)))
+        with ThreadPoolExecutor(61) as pool:
+            calls = [pool.submit(lambda: w.anon.get("/api/patients", headers=auth).status_code) for _ in range(60)]
+            time.sleep(0.2)  # the requests are in; the e-stop does not queue behind them
+            estop_started = time.monotonic()
+            estop = pool.submit(lambda: w.anon.post("/api/devices/rig-1/estop", headers=auth)).result()
+            estop_s = time.monotonic() - estop_started
+            codes = [call.result() for call in calls]
         elapsed = time.monotonic() - started
         assert codes == [200] * 60, codes
         assert elapsed < 15, f"{elapsed:.1f} s: requests waited for the pool's timeout"
+        assert estop.status_code == 503 and "Zenoh" in estop.json()["detail"]  # authenticated, answered (no Zenoh here)
+        assert estop_s < 2.0, f"the e-stop took {estop_s:.1f} s"
     finally:
         w.close()
