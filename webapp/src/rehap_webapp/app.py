@@ -27,6 +27,7 @@ from .gateways import DeviceHub
 from .live import LiveHub
 from .live import router as live_router
 from .recorder import RunRecorder
+from .report import Reports
 from .routers import auth, capture, devices, patients, preferences, routines, runs
 from .routers import teach as teach_router
 from .settings import WebSettings
@@ -71,6 +72,7 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
     app.state.throttle = Throttle(settings.login_max_failures, settings.login_window_s, settings.login_lockout_s)
     app.state.live = LiveHub()
     app.state.recorder = RunRecorder(db)
+    app.state.reports = Reports()
     app.state.hub = DeviceHub(zenoh) if zenoh is not None and settings.zenoh_enabled else None
     if app.state.hub is not None:
         app.state.recorder.tap = app.state.hub.tap  # the recorder's feed is the device's one subscription

@@ -12,17 +12,21 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import math
-from dataclasses import dataclass
+import threading
+from collections import OrderedDict
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
+
+from rehap_gateway.api.models import TERMINAL_JOB_STATES
 
 from .db.models import Run, RunRecord
 
-__all__ = ["TELEMETRY_COLUMNS", "report", "telemetry_rows"]
+__all__ = ["TELEMETRY_COLUMNS", "Reports", "telemetry_rows"]
 
 TELEMETRY_COLUMNS = (
     "seq", "gateway_time_s", "device_time_us", "state",
@@ -37,17 +41,22 @@ _COLUMNS = (
 
 
 def telemetry_rows(db: Session, run_id: int, max_points: int | None = None) -> tuple[list[tuple], int]:
-    """State rows in seq order (every k-th when there are more than ``max_points``), and the total."""
-    rows = db.execute(select(*_COLUMNS).where(RunRecord.run_id == run_id, RunRecord.topic == "state")
-                      .order_by(RunRecord.seq)).all()
-    total = len(rows)
+    """State rows in seq order (every k-th when there are more than ``max_points``), and the total.
+
+    The database picks the rows (their rank in seq order), so a long run's plot
+    does not bring every record into Python."""
+    state = (RunRecord.run_id == run_id, RunRecord.topic == "state")
+    total = db.scalar(select(func.count()).select_from(RunRecord).where(*state)) or 0
+    query = select(*_COLUMNS).where(*state).order_by(RunRecord.seq)
     if max_points is not None and total > max_points:
         stride = math.ceil(total / max_points)
-        picked = rows[::stride]
-        if picked[-1] is not rows[-1]:
-            picked.append(rows[-1])  # the end of the run is always shown
-        rows = picked
-    return [tuple(r) for r in rows], total
+        rank = func.row_number().over(order_by=RunRecord.seq).label("rank")
+        ranked = select(*_COLUMNS, rank).where(*state).subquery()
+        picked = [ranked.c[c.key] for c in _COLUMNS]
+        # every stride-th from the first, and the end of the run always shown
+        query = (select(*picked).where(or_((ranked.c.rank - 1) % stride == 0, ranked.c.rank == total))
+                 .order_by(ranked.c.seq))
+    return [tuple(r) for r in db.execute(query)], total
 
 
 def _repetitions(values: list[float]) -> int:
@@ -75,41 +84,60 @@ def _repetitions(values: list[float]) -> int:
     return peaks
 
 
-@dataclass
-class _Link:
-    positions: list[float]
-    errors: list[float]
+_LINKS = {"femur": (RunRecord.femur_reference_deg, RunRecord.femur_position_deg),
+          "tibia": (RunRecord.tibia_reference_deg, RunRecord.tibia_position_deg)}
 
-    def summary(self) -> dict[str, Any]:
-        if not self.positions:
-            return {"min_deg": None, "max_deg": None, "range_deg": None, "repetitions": 0,
-                    "tracking_error_rms_deg": None, "tracking_error_max_deg": None}
-        lo, hi = min(self.positions), max(self.positions)
-        return {
+
+def _link_figures(db: Session, run_id: int) -> dict[str, dict[str, Any]]:
+    """Per link, over the states while running: ROM reached, tracking error, repetitions.
+
+    The extremes and sums are the database's (a long run's rows never become
+    Python objects for them); repetitions need the positions in order."""
+    running = (RunRecord.run_id == run_id, RunRecord.topic == "state", RunRecord.device_state == "running")
+    aggregates = []
+    for reference, position in _LINKS.values():
+        error = reference - position
+        aggregates += [func.min(position), func.max(position), func.sum(error * error), func.max(func.abs(error))]
+    count, *values = db.execute(select(func.count(), *aggregates).where(*running)).one()
+    if not count:
+        return {name: {"min_deg": None, "max_deg": None, "range_deg": None, "repetitions": 0,
+                       "tracking_error_rms_deg": None, "tracking_error_max_deg": None} for name in _LINKS}
+    positions = db.execute(select(*(p for _, p in _LINKS.values())).where(*running).order_by(RunRecord.seq)).all()
+    figures = {}
+    for i, name in enumerate(_LINKS):
+        lo, hi, squares, worst = values[4 * i: 4 * i + 4]
+        figures[name] = {
             "min_deg": round(lo, 3), "max_deg": round(hi, 3), "range_deg": round(hi - lo, 3),
-            "repetitions": _repetitions(self.positions),
-            "tracking_error_rms_deg": round(math.sqrt(sum(e * e for e in self.errors) / len(self.errors)), 4),
-            "tracking_error_max_deg": round(max(abs(e) for e in self.errors), 4),
+            "repetitions": _repetitions([row[i] for row in positions]),
+            "tracking_error_rms_deg": round(math.sqrt(squares / count), 4),
+            "tracking_error_max_deg": round(worst, 4),
         }
+    return figures
 
 
-def _seq_holes(seqs: list[int]) -> list[list[int]]:
-    return [[a + 1, b - 1] for a, b in zip(seqs, seqs[1:]) if b != a + 1]
+def _holes(db: Session, run_id: int, count: int, first: int | None, last: int | None) -> list[list[int]]:
+    """Seq ranges missing between the run's first record and its last."""
+    if count == 0 or last - first + 1 == count:  # seqs are unique: none missing, nothing to scan
+        return []
+    following = (select(RunRecord.seq, func.lead(RunRecord.seq).over(order_by=RunRecord.seq).label("next"))
+                 .where(RunRecord.run_id == run_id).subquery())
+    return [list(hole) for hole in db.execute(
+        select(following.c.seq + 1, following.c.next - 1)
+        .where(following.c.next != following.c.seq + 1).order_by(following.c.seq))]
 
 
-def report(db: Session, run: Run) -> dict[str, Any]:
-    rows = db.execute(select(*_COLUMNS).where(RunRecord.run_id == run.id, RunRecord.topic == "state")
-                      .order_by(RunRecord.seq)).all()
-    links = {"femur": _Link([], []), "tibia": _Link([], [])}
-    for row in rows:
-        if row.device_state != "running":
-            continue
-        links["femur"].positions.append(row.femur_position_deg)
-        links["femur"].errors.append(row.femur_reference_deg - row.femur_position_deg)
-        links["tibia"].positions.append(row.tibia_position_deg)
-        links["tibia"].errors.append(row.tibia_reference_deg - row.tibia_position_deg)
+def _duration_s(db: Session, run_id: int) -> float:
+    """Device time from the first state of the run to its last (seq order)."""
+    timed = (RunRecord.run_id == run_id, RunRecord.topic == "state", RunRecord.device_time_us.is_not(None))
+    first = db.scalar(select(RunRecord.device_time_us).where(*timed).order_by(RunRecord.seq).limit(1))
+    last = db.scalar(select(RunRecord.device_time_us).where(*timed).order_by(RunRecord.seq.desc()).limit(1))
+    return round((last - first) / 1e6, 3) if first is not None and last is not None else 0.0
+
+
+def _from_records(db: Session, run_id: int, count: int, first: int | None, last: int | None) -> dict[str, Any]:
+    """Everything in the report that comes from the run's records."""
     others = db.execute(select(RunRecord.topic, RunRecord.kind, RunRecord.payload)
-                        .where(RunRecord.run_id == run.id, RunRecord.topic != "state").order_by(RunRecord.seq)).all()
+                        .where(RunRecord.run_id == run_id, RunRecord.topic != "state").order_by(RunRecord.seq)).all()
     faults, last_job = [], None
     for topic, kind, payload in others:
         data = json.loads(payload)
@@ -118,19 +146,56 @@ def report(db: Session, run: Run) -> dict[str, Any]:
                            "femur_deg": data.get("femur_deg"), "tibia_deg": data.get("tibia_deg")})
         elif topic == "job":
             last_job = data
-    seqs = list(db.scalars(select(RunRecord.seq).where(RunRecord.run_id == run.id).order_by(RunRecord.seq)))
-    device_times = [r.device_time_us for r in rows if r.device_time_us is not None]
-    summaries = {name: link.summary() for name, link in links.items()}
+    links = _link_figures(db, run_id)
     return {
-        "run_id": run.id, "job_id": run.job_id, "device_id": run.device_id, "patient_id": run.patient_id,
-        "routine_id": run.routine_id, "routine_version": run.routine_version, "controller": run.controller,
-        "state": run.state, "reason": run.reason, "progress": run.progress,
-        "repetitions": max(s["repetitions"] for s in summaries.values()),
-        "links": summaries,
+        "repetitions": max(link["repetitions"] for link in links.values()),
+        "links": links,
         "faults": faults,
-        "duration_s": round((device_times[-1] - device_times[0]) / 1e6, 3) if len(device_times) > 1 else 0.0,
+        "duration_s": _duration_s(db, run_id),
         "executed_s": last_job["elapsed_s"] if last_job else 0.0,
-        "planned_s": run.planned_s,
-        "records": {"count": len(seqs), "first_seq": seqs[0] if seqs else None, "last_seq": seqs[-1] if seqs else None,
-                    "holes": _seq_holes(seqs), "unavailable_from_gateway": run.gaps},
+        "records": {"count": count, "first_seq": first, "last_seq": last, "holes": _holes(db, run_id, count, first, last)},
     }
+
+
+class Reports:
+    """Session reports, those of ended runs kept while their records stay the same.
+
+    A patient's page asks the report of each of their runs, and a 30-minute
+    run's figures take about half a second to compute (bench/webapp/bench_report.py).
+    Records are only ever added (a late one can fill a hole after the run
+    ended), and seqs are unique within a run, so the same count, first and
+    last seq mean the same records: a kept report is given only then. At most
+    ``size`` are kept, the least recently asked going first."""
+
+    def __init__(self, size: int = 512) -> None:
+        self.size = size
+        self._kept: OrderedDict[tuple[int, float], tuple[tuple, dict[str, Any]]] = OrderedDict()
+        self._lock = threading.Lock()  # endpoints run on worker threads
+
+    def report(self, db: Session, run: Run) -> dict[str, Any]:
+        count, first, last = db.execute(select(func.count(), func.min(RunRecord.seq), func.max(RunRecord.seq))
+                                        .where(RunRecord.run_id == run.id)).one()
+        key, signature = (run.id, run.created_s), (count, first, last)
+        with self._lock:
+            kept = self._kept.get(key)
+            if kept is not None:
+                self._kept.move_to_end(key)
+        if kept is not None and kept[0] == signature:
+            figures = kept[1]
+        else:
+            figures = _from_records(db, run.id, count, first, last)
+            if run.state in TERMINAL_JOB_STATES:
+                with self._lock:
+                    self._kept[key] = (signature, figures)
+                    self._kept.move_to_end(key)
+                    while len(self._kept) > self.size:
+                        self._kept.popitem(last=False)
+        figures = copy.deepcopy(figures)  # the caller may change what it is given
+        return {
+            "run_id": run.id, "job_id": run.job_id, "device_id": run.device_id, "patient_id": run.patient_id,
+            "routine_id": run.routine_id, "routine_version": run.routine_version, "controller": run.controller,
+            "state": run.state, "reason": run.reason, "progress": run.progress,
+            **{name: figures[name] for name in ("repetitions", "links", "faults", "duration_s", "executed_s")},
+            "planned_s": run.planned_s,
+            "records": {**figures["records"], "unavailable_from_gateway": run.gaps},
+        }

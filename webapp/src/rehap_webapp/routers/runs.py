@@ -21,7 +21,7 @@ from ..control import hub_of, send
 from ..db.models import Patient, Routine, Run
 from ..errors import ApiError
 from ..fhir import run_bundle
-from ..report import TELEMETRY_COLUMNS, report, telemetry_rows
+from ..report import TELEMETRY_COLUMNS, telemetry_rows
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
@@ -156,18 +156,18 @@ def telemetry(run_id: int, format: Literal["json", "csv"] = "json",
 
 
 @router.get("/{run_id}/report")
-def run_report(run_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
+def run_report(run_id: int, request: Request, _who: Principal = Depends(Require(*ANY_ROLE)),
                db: Session = DB) -> dict[str, Any]:
     """Repetitions, range of motion reached and tracking error per link, faults, duration."""
-    return report(db, get_run(db, run_id))
+    return request.app.state.reports.report(db, get_run(db, run_id))
 
 
 @router.get("/{run_id}/fhir")
-def run_fhir(run_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
+def run_fhir(run_id: int, request: Request, _who: Principal = Depends(Require(*ANY_ROLE)),
              db: Session = DB) -> Response:
     """The run as an HL7 FHIR R4 Bundle (Patient, Device, Procedure, Observations)."""
     run = get_run(db, run_id)
     patient = db.get(Patient, run.patient_id)
     routine = db.get(Routine, run.routine_id)
-    bundle = run_bundle(run, patient, report(db, run), routine.name if routine else f"#{run.routine_id}")
+    bundle = run_bundle(run, patient, request.app.state.reports.report(db, run), routine.name if routine else f"#{run.routine_id}")
     return Response(json.dumps(bundle), media_type="application/fhir+json")

@@ -1,0 +1,183 @@
+"""The session report and the plotted telemetry, computed in SQL, against their definitions computed
+in Python over every record (report.py's docstring), on a real SQLite database; and the reports kept
+for ended runs (``Reports``)."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from sqlalchemy import insert
+
+from rehap_webapp.db.engine import Database
+from rehap_webapp.db.models import Patient, Routine, RoutineVersion, Run, RunRecord
+from rehap_webapp.report import Reports, _repetitions, telemetry_rows
+
+
+@pytest.fixture(scope="module")
+def db(tmp_path_factory):
+    database = Database(f"sqlite:///{tmp_path_factory.mktemp('report') / 'report.db'}")
+    database.migrate()
+    now = time.time()
+    with database.transaction() as session:
+        session.add_all([Patient(id=1, name="P", height_m=1.7, weight_kg=70, side="left", limits={},
+                                 created_s=now, updated_s=now),
+                         Routine(id=1, name="r", created_s=now, latest_version=1)])
+        session.flush()
+        session.add(RoutineVersion(routine_id=1, version=1, text="", created_s=now, created_by="t"))
+    yield database
+    database.engine.dispose()
+
+
+def _new_run(db: Database, state: str = "running") -> Run:
+    with db.transaction() as session:
+        run = Run(job_id=f"job-{time.monotonic_ns()}", device_id="rig-1", patient_id=1, routine_id=1,
+                  routine_version=1, controller="pid", limits={}, state=state, progress=0.0, planned_s=10,
+                  segments_total=1, created_by="t", created_s=time.time())
+        session.add(run)
+    return run
+
+
+def _store(db: Database, run_id: int, records: list[dict]) -> None:
+    rows = []
+    for record in records:
+        if record["topic"] == "state":
+            columns = {f"{link}_{name}": record[link][name]
+                       for link in ("femur", "tibia") for name in ("reference_deg", "position_deg", "velocity_deg_s")}
+            rows.append({"run_id": run_id, "seq": record["seq"], "topic": "state", "kind": None,
+                         "gateway_time_s": record["seq"] / 100, "device_time_us": record["device_time_us"],
+                         "device_state": record["state"], **columns, "payload": json.dumps(record)})
+        else:
+            rows.append({"run_id": run_id, "seq": record["seq"], "topic": record["topic"], "kind": record["kind"],
+                         "gateway_time_s": record["seq"] / 100, "payload": json.dumps(record)})
+    if rows:
+        with db.transaction() as session:
+            session.execute(insert(RunRecord), rows)
+
+
+angle = st.floats(-30, 120, allow_nan=False).map(lambda a: round(a / 0.09) * 0.09)  # the encoders' resolution
+
+
+@st.composite
+def run_records(draw) -> list[dict]:
+    """Records of a run in seq order with holes: states (running or not) following a path with
+    turns, plateaus and noise, now and then a fault event or a job record."""
+    records, seq, positions = [], draw(st.integers(0, 50)), [draw(angle), draw(angle)]
+    for _ in range(draw(st.integers(0, 300))):
+        seq += draw(st.sampled_from([1, 1, 1, 1, 1, 1, 2, 5]))
+        kind = draw(st.sampled_from(["state"] * 12 + ["fault", "job"]))
+        if kind == "fault":
+            records.append({"seq": seq, "topic": "event", "kind": "fault", "gateway_time_s": seq / 100,
+                            "fault": {"code": "tracking", "message": "m"}, "femur_deg": positions[0]})
+        elif kind == "job":
+            records.append({"seq": seq, "topic": "job", "kind": "progress", "gateway_time_s": seq / 100,
+                            "elapsed_s": seq / 100})
+        else:
+            positions = [p + draw(st.sampled_from([0.0, 0.09, -0.09, 3.0, -3.0, 12.0, -12.0])) for p in positions]
+            records.append({"seq": seq, "topic": "state", "state": draw(st.sampled_from(["running"] * 5 + ["held", "idle"])),
+                            "device_time_us": seq * 10_000,
+                            **{link: {"reference_deg": p + draw(st.sampled_from([0.0, 0.5, -1.25])),
+                                      "position_deg": p, "velocity_deg_s": 0.0}
+                               for link, p in zip(("femur", "tibia"), positions)}})
+    return records
+
+
+def _defined(records: list[dict]) -> dict:
+    """The report's figures by their definitions, over every record in Python."""
+    running = [r for r in records if r["topic"] == "state" and r["state"] == "running"]
+    links = {}
+    for link in ("femur", "tibia"):
+        positions = [r[link]["position_deg"] for r in running]
+        errors = [r[link]["reference_deg"] - r[link]["position_deg"] for r in running]
+        links[link] = {"min_deg": None, "max_deg": None, "range_deg": None, "repetitions": 0,
+                       "tracking_error_rms_deg": None, "tracking_error_max_deg": None} if not running else {
+            "min_deg": round(min(positions), 3), "max_deg": round(max(positions), 3),
+            "range_deg": round(max(positions) - min(positions), 3), "repetitions": _repetitions(positions),
+            "tracking_error_rms_deg": round(math.sqrt(sum(e * e for e in errors) / len(errors)), 4),
+            "tracking_error_max_deg": round(max(abs(e) for e in errors), 4)}
+    seqs = [r["seq"] for r in records]
+    times = [r["device_time_us"] for r in records if r["topic"] == "state"]
+    jobs = [r for r in records if r["topic"] == "job"]
+    return {
+        "links": links, "repetitions": max(link["repetitions"] for link in links.values()),
+        "faults": [r["seq"] for r in records if r.get("kind") == "fault"],
+        "duration_s": round((times[-1] - times[0]) / 1e6, 3) if len(times) > 1 else 0.0,
+        "executed_s": jobs[-1]["elapsed_s"] if jobs else 0.0,
+        "records": {"count": len(seqs), "first_seq": seqs[0] if seqs else None, "last_seq": seqs[-1] if seqs else None,
+                    "holes": [[a + 1, b - 1] for a, b in zip(seqs, seqs[1:]) if b != a + 1],
+                    "unavailable_from_gateway": []},
+    }
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(records=run_records())
+def test_the_report_is_its_definition_over_every_record(db, records) -> None:
+    run = _new_run(db)
+    _store(db, run.id, records)
+    with db.sessions() as session:
+        got = Reports().report(session, session.get(Run, run.id))
+    want = _defined(records)
+    for link in ("femur", "tibia"):
+        for name, value in want["links"][link].items():
+            assert got["links"][link][name] == pytest.approx(value, abs=2e-4), (link, name)
+    assert got["repetitions"] == want["repetitions"]
+    assert [f["seq"] for f in got["faults"]] == want["faults"]
+    assert (got["duration_s"], got["executed_s"], got["records"]) == (want["duration_s"], want["executed_s"], want["records"])
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(records=run_records(), max_points=st.integers(2, 40))
+def test_plotted_telemetry_is_every_kth_state_and_the_last(db, records, max_points) -> None:
+    run = _new_run(db)
+    _store(db, run.id, records)
+    states = [r["seq"] for r in records if r["topic"] == "state"]
+    if len(states) > max_points:
+        stride = math.ceil(len(states) / max_points)
+        want = states[::stride] + ([states[-1]] if (len(states) - 1) % stride else [])
+    else:
+        want = states
+    with db.sessions() as session:
+        rows, total = telemetry_rows(session, run.id, max_points)
+    assert total == len(states) and [row[0] for row in rows] == want
+
+
+def _states(first_seq: int, count: int) -> list[dict]:
+    return [{"seq": first_seq + i, "topic": "state", "state": "running", "device_time_us": (first_seq + i) * 10_000,
+             **{link: {"reference_deg": 20 * math.sin(i / 10), "position_deg": 20 * math.sin(i / 10), "velocity_deg_s": 0.0}
+                for link in ("femur", "tibia")}} for i in range(count)]
+
+
+def test_an_ended_runs_report_is_kept_until_a_record_arrives_and_the_oldest_goes_first(db) -> None:
+    reports = Reports(size=2)
+    run = _new_run(db, state="completed")
+    before, late, after = _states(0, 100), _states(100, 50), _states(150, 100)
+    _store(db, run.id, before + after)  # a hole 100..149
+
+    def repetitions(records: list[dict]) -> int:
+        return _repetitions([r["femur"]["position_deg"] for r in records])
+
+    with db.sessions() as session:
+        first = reports.report(session, session.get(Run, run.id))
+        assert first["records"]["holes"] == [[100, 149]]
+        assert first["links"]["femur"]["repetitions"] == repetitions(before + after) == 4
+        first["links"]["femur"]["repetitions"] = -1  # a caller's change is its own
+        assert reports.report(session, session.get(Run, run.id))["links"]["femur"]["repetitions"] == 4
+        assert len(reports._kept) == 1
+    _store(db, run.id, late)  # a late record fills the hole after the run ended
+    with db.sessions() as session:
+        filled = reports.report(session, session.get(Run, run.id))
+    assert filled["records"] == {"count": 250, "first_seq": 0, "last_seq": 249, "holes": [], "unavailable_from_gateway": []}
+    assert filled["links"]["femur"]["repetitions"] == repetitions(before + late + after) == 5
+    running = _new_run(db)
+    _store(db, running.id, _states(0, 10))
+    with db.sessions() as session:
+        reports.report(session, session.get(Run, running.id))
+        assert len(reports._kept) == 1  # a running run's report is computed every time, not kept
+        for _ in range(2):
+            ended = _new_run(db, state="cancelled")
+            reports.report(session, session.get(Run, ended.id))
+        assert (run.id, run.created_s) not in reports._kept and len(reports._kept) == 2
