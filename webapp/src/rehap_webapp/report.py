@@ -50,12 +50,11 @@ def telemetry_rows(db: Session, run_id: int, max_points: int | None = None) -> t
     query = select(*_COLUMNS).where(*state).order_by(RunRecord.seq)
     if max_points is not None and total > max_points:
         stride = math.ceil(total / max_points)
-        rank = func.row_number().over(order_by=RunRecord.seq).label("rank")
-        ranked = select(*_COLUMNS, rank).where(*state).subquery()
-        picked = [ranked.c[c.key] for c in _COLUMNS]
+        # ranked on the (run_id, topic, seq) index alone, then only the rows picked are read:
         # every stride-th from the first, and the end of the run always shown
-        query = (select(*picked).where(or_((ranked.c.rank - 1) % stride == 0, ranked.c.rank == total))
-                 .order_by(ranked.c.seq))
+        ranked = select(RunRecord.seq, func.row_number().over(order_by=RunRecord.seq).label("rank")).where(*state).subquery()
+        picked = select(ranked.c.seq).where(or_((ranked.c.rank - 1) % stride == 0, ranked.c.rank == total))
+        query = select(*_COLUMNS).where(*state, RunRecord.seq.in_(picked)).order_by(RunRecord.seq)
     return [tuple(r) for r in db.execute(query)], total
 
 
