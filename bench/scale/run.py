@@ -81,6 +81,7 @@ class Outcome:
     started: float = 0.0
     ended: float = 0.0
     latencies: dict[str, list[float]] = field(default_factory=dict)
+    server_latencies: dict[str, list[float]] = field(default_factory=dict)  # the webapp's own (Server-Timing)
     start_latencies: dict[str, list[float]] = field(default_factory=dict)
     browsers: list[Browser] = field(default_factory=list)
     runs: dict[int, dict] = field(default_factory=dict)  # run id -> the webapp's run at the end
@@ -126,7 +127,7 @@ async def browse(b: Browser, out: Outcome, stop: asyncio.Event) -> None:
         await asyncio.sleep(delay)
         method, path, body = request_for(label, b)
         try:
-            await timed(b.client, out.latencies, label, method, path, body)
+            await timed(b.client, out.latencies, label, method, path, body, server=out.server_latencies)
         except Exception as error:  # counted and shown, never hidden
             out.errors.append(f"{label}: {error}")
 
@@ -348,6 +349,9 @@ def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, l
     print(f"\nAPI latency (REST mix, {sum(len(v) for v in out.latencies.values())} requests, "
           f"{sum(len(v) for v in out.latencies.values()) / window:.1f}/s, open loop, {len(out.errors)} errors)")
     print("\n".join(latency_lines(out.latencies)))
+    print("  the webapp's own time for them (Server-Timing: from its arrival at the app, the admission door\n"
+          "  included, to its answer's start; the rest is the client's loop, the host's scheduler, the sockets):")
+    print("\n".join(latency_lines(out.server_latencies, goal_ms=None)))
     print("  not in the mix (once per run):")
     print("\n".join(latency_lines(out.start_latencies)[:-1]))
     for error in out.errors[:5]:

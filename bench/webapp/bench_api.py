@@ -54,10 +54,11 @@ async def measure(url: str, args: argparse.Namespace) -> None:
                     ("POST", "/api/routines/check", {"text": "t10a10b5\nrepeat 10\n t30b60\n d3\n t30b5\nend\n"}),
                     ("GET", "/api/runs", None)]
         latencies: dict[str, list[float]] = {}
+        server: dict[str, list[float]] = {}  # the webapp's own time (Server-Timing)
         started = time.monotonic()
         while time.monotonic() - started < args.seconds:
             for method, path, body in requests:
-                await timed(api, latencies, path, method, path, body)
+                await timed(api, latencies, path, method, path, body, server=server)
         ended = time.monotonic()
         stop.set()
         await asyncio.gather(*clients)
@@ -65,6 +66,8 @@ async def measure(url: str, args: argparse.Namespace) -> None:
     print(f"webapp API latency with {args.clients} WebSocket clients at {args.hz:g} Hz, {ended - started:.1f} s, "
           f"{count} requests (one at a time)")
     print("\n".join(latency_lines(latencies)))
+    print("  the webapp's own time for them (Server-Timing):")
+    print("\n".join(latency_lines(server, goal_ms=None)))
     rates = [len(s.states_between(started, ended)) / (ended - started) for s in stats]
     if rates:
         print(f"  state messages per client: mean {statistics.mean(rates):.1f}/s, min {min(rates):.1f}/s, "

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import httpx
 import websockets
 
+from rehap_webapp.timing import server_time_ms
+
 
 async def sign_in(client: httpx.AsyncClient, username: str, password: str) -> None:
     """Logs ``client`` in as a browser does: the session cookie in its jar, the CSRF header set."""
@@ -66,13 +68,18 @@ async def live_client(base_url: str, stats: LiveStats, stop: asyncio.Event, hz: 
 
 
 async def timed(api: httpx.AsyncClient, latencies: dict[str, list[float]], label: str, method: str, path: str,
-                body: object = None, expect: tuple[int, ...] = (200,)) -> httpx.Response:
-    """One request, its latency (ms) appended under ``label``; an unexpected status is an error."""
+                body: object = None, expect: tuple[int, ...] = (200,),
+                server: dict[str, list[float]] | None = None) -> httpx.Response:
+    """One request, its latency (ms) appended under ``label``; an unexpected status is an error.
+    With ``server``, the webapp's own time for it (its Server-Timing header) goes there."""
     t0 = time.perf_counter()
     try:
         reply = await api.request(method, path, json=body)
     finally:  # a request that failed took its time too: never left out of the figures
         latencies.setdefault(label, []).append((time.perf_counter() - t0) * 1000)
+    took = server_time_ms(reply.headers.get("server-timing")) if server is not None else None
+    if took is not None:
+        server.setdefault(label, []).append(took)
     if reply.status_code not in expect:
         raise RuntimeError(f"{method} {path}: {reply.status_code} {reply.text[:500]}")
     return reply
@@ -83,7 +90,7 @@ def percentile(values: list[float], p: float) -> float:
     return values[min(len(values) - 1, int(p / 100 * len(values)))]
 
 
-def latency_lines(latencies: dict[str, list[float]], goal_ms: float = 100.0) -> list[str]:
+def latency_lines(latencies: dict[str, list[float]], goal_ms: float | None = 100.0) -> list[str]:
     """One line per label and one for all of them: p50, p95, p99, max."""
     def line(label: str, values: list[float]) -> str:
         values = sorted(values)
@@ -93,5 +100,5 @@ def latency_lines(latencies: dict[str, list[float]], goal_ms: float = 100.0) -> 
     lines = [line(label, values) for label, values in latencies.items() if values]
     every = [v for values in latencies.values() for v in values]
     if every:
-        lines.append(line("all", every) + f"   (goal p99 <= {goal_ms:g} ms)")
+        lines.append(line("all", every) + (f"   (goal p99 <= {goal_ms:g} ms)" if goal_ms is not None else ""))
     return lines

@@ -255,3 +255,24 @@ def test_more_requests_than_pool_connections_all_answer_instead_of_waiting_out_t
         assert estop_s < 2.0, f"the e-stop took {estop_s:.1f} s"
     finally:
         w.close()
+
+
+def test_api_answers_say_the_webapps_own_time_in_server_timing(tmp_path) -> None:
+    """bench/scale tells the webapp's time from the client's and the host's by it."""
+    from rehap_webapp.timing import server_time_ms
+
+    w = make_web(tmp_path / "timing", zenoh=None)
+    try:
+        auth = {"Authorization": f"Bearer {w.token('observer')}"}
+        started = time.perf_counter()
+        answered = w.anon.get("/api/patients", headers=auth)
+        elapsed_ms = (time.perf_counter() - started) * 1000
+        took = server_time_ms(answered.headers.get("server-timing"))
+        assert answered.status_code == 200 and took is not None and 0 < took <= elapsed_ms
+        refused = w.anon.get("/api/patients")  # refused answers are timed too
+        assert refused.status_code == 401 and server_time_ms(refused.headers.get("server-timing")) is not None
+        assert "server-timing" not in w.anon.get("/").headers  # pages are not the API
+    finally:
+        w.close()
+    assert server_time_ms("db;dur=3, app;desc=\"x\";dur=12.5") == 12.5
+    assert server_time_ms("app") is None and server_time_ms(None) is None and server_time_ms("app;dur=x") is None

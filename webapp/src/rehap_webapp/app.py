@@ -31,6 +31,7 @@ from .report import Reports
 from .routers import auth, capture, devices, patients, preferences, routines, runs
 from .routers import teach as teach_router
 from .settings import WebSettings
+from .timing import ServerTiming
 from .teach import TeachServer
 
 __all__ = ["create_app"]
@@ -83,6 +84,7 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
     install_handlers(app)
     app.add_middleware(Admission, limit=admission_limit(db.connections, devices.ESTOP_THREADS))
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # before routing and authentication
+    app.add_middleware(ServerTiming)  # outermost: the admission door's wait is the app's time too
     for module in (auth, preferences, patients, routines, devices, runs, capture):
         app.include_router(module.router)
     app.include_router(live_router)
