@@ -27,7 +27,7 @@ from collections import defaultdict, deque
 from concurrent.futures import Executor
 from dataclasses import dataclass
 from functools import partial
-from typing import Iterator
+from typing import AsyncIterator
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
@@ -106,10 +106,20 @@ class Principal:
     csrf_token: str | None = None
 
 
-def db_session(request: HTTPConnection) -> Iterator[Session]:
-    """One database session per request; what a handler does not commit is rolled back."""
-    with request.app.state.db.sessions() as session:
+async def db_session(request: HTTPConnection) -> AsyncIterator[Session]:
+    """One database session per request; what a handler does not commit is rolled back.
+
+    Async, so FastAPI opens and closes it on the event loop: a sync generator
+    costs two more hand-offs to a worker thread and back per request, each
+    waiting for the GIL on a busy webapp (bench/scale). Neither does I/O that
+    waits: a session connects at its first query (on the endpoint's thread),
+    and closing it gives back its connection, rolling back what was not
+    committed (for SQLite in WAL mode, in memory)."""
+    session = request.app.state.db.sessions()
+    try:
         yield session
+    finally:
+        session.close()
 
 
 # Endpoints take their session as ``db: Session = DB``: closed when the
