@@ -44,7 +44,7 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "webapp"))
-from load import LiveStats, browser_headers, latency_lines, live_client, sign_in, timed  # noqa: E402
+from load import LiveStats, browser_headers, latency_lines, live_client, percentile, sign_in, timed  # noqa: E402
 from stack import (Processes, add_users, find_sim, free_port, sim_address, sim_addresses,  # noqa: E402
                    start_gateway, start_router, start_sim, start_webapp, webapp_url)
 
@@ -82,6 +82,7 @@ class Outcome:
     ended: float = 0.0
     latencies: dict[str, list[float]] = field(default_factory=dict)
     server_latencies: dict[str, list[float]] = field(default_factory=dict)  # the webapp's own (Server-Timing)
+    loop_late_ms: list[float] = field(default_factory=list)  # this process's event loop (loop_lateness)
     start_latencies: dict[str, list[float]] = field(default_factory=dict)
     browsers: list[Browser] = field(default_factory=list)
     runs: dict[int, dict] = field(default_factory=dict)  # run id -> the webapp's run at the end
@@ -106,6 +107,15 @@ def recorder_lag(workdir: Path, browsers: list[Browser]) -> list[int]:
                 recorded = gw.execute("SELECT count(*) FROM records WHERE job_id = ?", (job_id,)).fetchone()[0]
             lags.append(max(0, recorded - stored))  # the gateway commits every 100 ms: the webapp may be ahead
     return lags
+
+
+async def loop_lateness(late_ms: list[float], stop: asyncio.Event, period_s: float = 0.005) -> None:
+    """How late this process's event loop wakes a task (ms), every ``period_s``: a request's answer
+    that arrives while the loop is late is timed late by as much."""
+    while not stop.is_set():
+        asked = time.perf_counter() + period_s
+        await asyncio.sleep(period_s)
+        late_ms.append(max(0.0, (time.perf_counter() - asked) * 1000))
 
 
 def request_for(label: str, b: Browser) -> tuple[str, str, object]:
@@ -254,18 +264,20 @@ async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
         out.started = time.monotonic()
         say(f"runs started; measuring for {args.seconds:g} s")
         rest = [asyncio.create_task(browse(b, out, stop_rest)) for b in browsers]
+        lateness = asyncio.create_task(loop_lateness(out.loop_late_ms, stop_rest))
         profiles = await start_profiles(args.py_spy, procs, args.seconds) if args.py_spy else []
         while time.monotonic() - out.started < args.seconds:
             await asyncio.sleep(min(5.0, args.seconds - (time.monotonic() - out.started)))
-            sampler.sample()
+            # on a thread: reading /proc and the databases here would hold up the requests being timed
+            await asyncio.to_thread(sampler.sample)
             procs.check_alive()
-            out.lag.append(recorder_lag(procs.workdir, browsers))
+            out.lag.append(await asyncio.to_thread(recorder_lag, procs.workdir, browsers))
             say(f"recorder behind the gateways by {max(out.lag[-1])} records (worst run)")
         out.ended = time.monotonic()
         sampler.mark()
         say("window over; stopping the clients and cancelling the runs")
         stop_rest.set()
-        await finish(rest, 90, "REST browsers")
+        await finish([*rest, lateness], 90, "REST browsers")
         for path, spy in profiles:
             try:
                 await asyncio.wait_for(spy.wait(), 30)
@@ -352,6 +364,10 @@ def print_report(args: argparse.Namespace, out: Outcome, sampler: ProcSampler, l
     print("  the webapp's own time for them (Server-Timing: from its arrival at the app, the admission door\n"
           "  included, to its answer's start; the rest is the client's loop, the host's scheduler, the sockets):")
     print("\n".join(latency_lines(out.server_latencies, goal_ms=None)))
+    if out.loop_late_ms:
+        late = sorted(out.loop_late_ms)
+        print(f"  the benchmark's own event loop (its 20 browsers): late by p50 {percentile(late, 50):.1f} ms, "
+              f"p99 {percentile(late, 99):.1f} ms, max {late[-1]:.1f} ms (a 5 ms sleep, {len(late)} times)")
     print("  not in the mix (once per run):")
     print("\n".join(latency_lines(out.start_latencies)[:-1]))
     for error in out.errors[:5]:
