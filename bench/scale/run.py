@@ -139,7 +139,7 @@ async def browse(b: Browser, out: Outcome, stop: asyncio.Event) -> None:
         try:
             await timed(b.client, out.latencies, label, method, path, body, server=out.server_latencies)
         except Exception as error:  # counted and shown, never hidden
-            out.errors.append(f"{label}: {error}")
+            out.errors.append(f"{label}: {type(error).__name__}: {error}")
 
     while not stop.is_set():
         await asyncio.sleep(max(0.0, tick - time.monotonic()))

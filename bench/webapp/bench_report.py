@@ -2,8 +2,9 @@
 
 `GET /api/runs/{run}/report` reads every record of the run; at 20 devices it
 was the tail of the API (bench/scale, docs/SCALE.md). This times
-the report of a running run (computed on every ask), of an ended one (kept
-after its first ask while its records stay the same: ``Reports``), and
+the report of a running run from nothing and at its next ask a second of
+records later (``Reports`` keeps its links' tally and reads only what came
+after it), of an ended one (kept while its records stay the same), and
 ``telemetry_rows(max_points=500)`` (what the console's plot asks), on a real
 SQLite database migrated as the webapp does, holding one run of N records at
 100 Hz (a sine on each link at the encoders' 0.09° resolution, a job record
@@ -32,10 +33,10 @@ REPORT_HZ = 100
 ENCODER_DEG = 360 / 4000  # plant_params.hpp: 4000 counts a revolution
 
 
-def _records(run_id: int, count: int) -> list[dict]:
-    """``count`` records in seq order: state reports, and every 1000th a job progress record."""
+def _records(run_id: int, count: int, first_seq: int = 0) -> list[dict]:
+    """``count`` records in seq order from ``first_seq``: state reports, and every 1000th a job progress record."""
     rows = []
-    for seq in range(count):
+    for seq in range(first_seq, first_seq + count):
         t = seq / REPORT_HZ
         common = {"run_id": run_id, "seq": seq, "gateway_time_s": 1000.0 + t}
         if seq % 1000 == 999:
@@ -84,21 +85,30 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         db = Database(f"sqlite:///{Path(tmp) / 'bench.db'}")
         db.migrate()
-        print(f"{'run':>8} {'records':>8} | {'report, running':>15} {'max':>6} | {'ended, 1st':>10} "
-              f"{'kept':>6} {'max':>6} | {'plot p50':>8} {'max':>6}   (ms)")
+        print(f"{'run':>8} {'records':>8} | running: {'from nothing':>12} {'max':>6}  {'next ask':>8} {'max':>6} | "
+              f"ended: {'kept':>5} {'max':>6} | {'plot':>6} {'max':>6}   (ms, p50 and max)")
         for seconds in args.seconds:
             run_id = _make_run(db, seconds)
+            records = seconds * REPORT_HZ
             with db.sessions() as session:
                 run = session.get(Run, run_id)
-                running_p50, running_max = _time(lambda: Reports().report(session, run), args.repeat)
-                run.state = "completed"  # (in this session only: never committed)
+                scratch_p50, scratch_max = _time(lambda: Reports().report(session, run), args.repeat)
                 reports = Reports()
-                first, _ = _time(lambda: reports.report(session, run), 1)
+                reports.report(session, run)
+                asks = []
+                for _ in range(args.repeat):  # the run goes on: a second of records between two asks
+                    with db.transaction() as writer:
+                        writer.execute(insert(RunRecord), _records(run_id, REPORT_HZ, records))
+                    records += REPORT_HZ
+                    asks.append(_time(lambda: reports.report(session, run), 1)[0])
+                run.state = "completed"  # (in this session only: never committed)
+                reports.report(session, run)
                 kept_p50, kept_max = _time(lambda: reports.report(session, run), args.repeat)
                 plot_p50, plot_max = _time(lambda: telemetry_rows(session, run_id, 500), args.repeat)
                 session.rollback()
-            print(f"{seconds:>7}s {seconds * REPORT_HZ:>8} | {running_p50:>15.1f} {running_max:>6.1f} | {first:>10.1f} "
-                  f"{kept_p50:>6.1f} {kept_max:>6.1f} | {plot_p50:>8.1f} {plot_max:>6.1f}")
+            print(f"{seconds:>7}s {seconds * REPORT_HZ:>8} | running: {scratch_p50:>12.1f} {scratch_max:>6.1f}  "
+                  f"{statistics.median(asks):>8.1f} {max(asks):>6.1f} | ended: {kept_p50:>5.1f} {kept_max:>6.1f} | "
+                  f"{plot_p50:>6.1f} {plot_max:>6.1f}")
         db.engine.dispose()
 
 

@@ -1,6 +1,6 @@
 """The session report and the plotted telemetry, computed in SQL, against their definitions computed
-in Python over every record (report.py's docstring), on a real SQLite database; and the reports kept
-for ended runs (``Reports``)."""
+in Python over every record (report.py's docstring), on a real SQLite database; and what ``Reports``
+keeps: an ended run's report, a running run's tally extended by the records after it."""
 
 from __future__ import annotations
 
@@ -176,8 +176,29 @@ def test_an_ended_runs_report_is_kept_until_a_record_arrives_and_the_oldest_goes
     _store(db, running.id, _states(0, 10))
     with db.sessions() as session:
         reports.report(session, session.get(Run, running.id))
-        assert len(reports._kept) == 1  # a running run's report is computed every time, not kept
-        for _ in range(2):
-            ended = _new_run(db, state="cancelled")
-            reports.report(session, session.get(Run, ended.id))
-        assert (run.id, run.created_s) not in reports._kept and len(reports._kept) == 2
+        assert reports._kept[(running.id, running.created_s)].figures is None  # its tally only: it goes on
+        ended = _new_run(db, state="cancelled")
+        reports.report(session, session.get(Run, ended.id))
+        assert (run.id, run.created_s) not in reports._kept and len(reports._kept) == 2  # the oldest went
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(records=run_records(), data=st.data())
+def test_a_running_runs_report_asked_as_its_records_arrive_is_its_definition_over_those_stored(db, records, data) -> None:
+    """The report read from the kept tally plus what came after it, records arriving in batches,
+    some late (filling a hole at or before what the tally had read)."""
+    cuts = sorted(data.draw(st.lists(st.integers(0, len(records)), max_size=5)))
+    batches = [records[a:b] for a, b in zip([0, *cuts], [*cuts, len(records)])]
+    if len(batches) > 2 and data.draw(st.booleans()):
+        batches[1], batches[2] = batches[2], batches[1]  # the second batch arrives late
+    run, reports, stored = _new_run(db), Reports(), []
+    for batch in batches:
+        _store(db, run.id, batch)
+        stored = sorted(stored + batch, key=lambda r: r["seq"])
+        with db.sessions() as session:
+            got = reports.report(session, session.get(Run, run.id))
+        want = _defined(stored)
+        for link in ("femur", "tibia"):
+            for name, value in want["links"][link].items():
+                assert got["links"][link][name] == pytest.approx(value, abs=2e-4), (link, name)
+        assert (got["repetitions"], got["records"]) == (want["repetitions"], want["records"])

@@ -13,11 +13,13 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import threading
 from collections import OrderedDict
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Iterable
 
 from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
@@ -87,31 +89,85 @@ _LINKS = {"femur": (RunRecord.femur_reference_deg, RunRecord.femur_position_deg)
           "tibia": (RunRecord.tibia_reference_deg, RunRecord.tibia_position_deg)}
 
 
-def _link_figures(db: Session, run_id: int) -> dict[str, dict[str, Any]]:
-    """Per link, over the states while running: ROM reached, tracking error, repetitions.
+@dataclass
+class _LinkTally:
+    """One link over the running states read so far: what its figures need."""
 
-    The extremes and sums are the database's (a long run's rows never become
-    Python objects for them); repetitions need the positions in order."""
-    running = (RunRecord.run_id == run_id, RunRecord.topic == "state", RunRecord.device_state == "running")
+    count: int = 0
+    lo: float = math.inf
+    hi: float = -math.inf
+    squares: float = 0.0  # of the tracking error
+    worst: float = 0.0  # largest |tracking error|
+    # The positions' turning points: the first, each one where the motion turns, and the last.
+    # Repetitions counted on them are those counted on every position (a repeated value changes
+    # nothing, and within a monotone stretch only its end can start or confirm an excursion), and
+    # they hold the extremes the hysteresis is taken from; a smooth exercise has a few per turn.
+    turns: list[float] = field(default_factory=list)
+
+    def add_positions(self, positions: Iterable[float]) -> None:
+        turns = self.turns
+        for position in positions:
+            if turns and position == turns[-1]:
+                continue
+            if len(turns) >= 2 and (turns[-1] - turns[-2]) * (position - turns[-1]) > 0:
+                turns[-1] = position  # the same way on: the stretch's end moves
+            else:
+                turns.append(position)
+
+    def figures(self) -> dict[str, Any]:
+        if not self.count:
+            return {"min_deg": None, "max_deg": None, "range_deg": None, "repetitions": 0,
+                    "tracking_error_rms_deg": None, "tracking_error_max_deg": None}
+        return {
+            "min_deg": round(self.lo, 3), "max_deg": round(self.hi, 3), "range_deg": round(self.hi - self.lo, 3),
+            "repetitions": _repetitions(self.turns),
+            "tracking_error_rms_deg": round(math.sqrt(self.squares / self.count), 4),
+            "tracking_error_max_deg": round(self.worst, 4),
+        }
+
+
+@dataclass
+class _Tally:
+    """The links of a run over its records up to ``through_seq``, when it had ``records`` of them."""
+
+    through_seq: int
+    records: int
+    links: dict[str, _LinkTally]
+
+
+def _tally_links(db: Session, run_id: int, before: _Tally | None, records: int, last: int | None) -> _Tally:
+    """The links over every record up to ``last`` (the run has ``records``): ``before`` extended by
+    the records after it, or, if one came since at or before its ``through_seq`` (a hole filled),
+    all of them again. A new tally: ``before`` is not changed (another request may be reading it).
+
+    Extremes and sums are the database's over the new records; only their positions, in order,
+    are read into Python (for the turning points)."""
+    if before is not None and db.scalar(select(func.count()).select_from(RunRecord).where(
+            RunRecord.run_id == run_id, RunRecord.seq <= before.through_seq)) != before.records:
+        before = None
+    links = ({name: dataclasses.replace(link, turns=list(link.turns)) for name, link in before.links.items()}
+             if before is not None else {name: _LinkTally() for name in _LINKS})
+    if last is None:
+        return _Tally(-1, 0, links)
+    new = [RunRecord.run_id == run_id, RunRecord.topic == "state", RunRecord.device_state == "running",
+           RunRecord.seq <= last]
+    if before is not None:
+        new.append(RunRecord.seq > before.through_seq)
     aggregates = []
     for reference, position in _LINKS.values():
         error = reference - position
         aggregates += [func.min(position), func.max(position), func.sum(error * error), func.max(func.abs(error))]
-    count, *values = db.execute(select(func.count(), *aggregates).where(*running)).one()
-    if not count:
-        return {name: {"min_deg": None, "max_deg": None, "range_deg": None, "repetitions": 0,
-                       "tracking_error_rms_deg": None, "tracking_error_max_deg": None} for name in _LINKS}
-    positions = db.execute(select(*(p for _, p in _LINKS.values())).where(*running).order_by(RunRecord.seq)).all()
-    figures = {}
-    for i, name in enumerate(_LINKS):
-        lo, hi, squares, worst = values[4 * i: 4 * i + 4]
-        figures[name] = {
-            "min_deg": round(lo, 3), "max_deg": round(hi, 3), "range_deg": round(hi - lo, 3),
-            "repetitions": _repetitions([row[i] for row in positions]),
-            "tracking_error_rms_deg": round(math.sqrt(squares / count), 4),
-            "tracking_error_max_deg": round(worst, 4),
-        }
-    return figures
+    count, *values = db.execute(select(func.count(), *aggregates).where(*new)).one()
+    if count:
+        positions = db.execute(select(*(p for _, p in _LINKS.values())).where(*new).order_by(RunRecord.seq)).all()
+        for i, link in enumerate(links.values()):
+            lo, hi, squares, worst = values[4 * i: 4 * i + 4]
+            link.count += count
+            link.lo, link.hi = min(link.lo, lo), max(link.hi, hi)
+            link.squares += squares
+            link.worst = max(link.worst, worst)
+            link.add_positions(row[i] for row in positions)
+    return _Tally(last, records, links)
 
 
 def _holes(db: Session, run_id: int, count: int, first: int | None, last: int | None) -> list[list[int]]:
@@ -133,19 +189,22 @@ def _duration_s(db: Session, run_id: int) -> float:
     return round((last - first) / 1e6, 3) if first is not None and last is not None else 0.0
 
 
-def _from_records(db: Session, run_id: int, count: int, first: int | None, last: int | None) -> dict[str, Any]:
-    """Everything in the report that comes from the run's records."""
-    others = db.execute(select(RunRecord.topic, RunRecord.kind, RunRecord.payload)
-                        .where(RunRecord.run_id == run_id, RunRecord.topic != "state").order_by(RunRecord.seq)).all()
+def _from_records(db: Session, run_id: int, count: int, first: int | None, last: int | None,
+                  tally: _Tally) -> dict[str, Any]:
+    """Everything in the report that comes from the run's records (``tally``: its links)."""
+    # Two ranges of the (run_id, topic, seq) index, sorted here: with `!=`, or with ORDER BY seq,
+    # SQLite walks every record of the run instead (40 ms at 180 000 records, under 1 ms so).
+    others = sorted(db.execute(select(RunRecord.seq, RunRecord.topic, RunRecord.kind, RunRecord.payload).where(
+        RunRecord.run_id == run_id, or_(RunRecord.topic < "state", RunRecord.topic > "state"))).all())
     faults, last_job = [], None
-    for topic, kind, payload in others:
+    for _, topic, kind, payload in others:
         data = json.loads(payload)
         if kind == "fault":
             faults.append({"seq": data["seq"], "gateway_time_s": data["gateway_time_s"], **data["fault"],
                            "femur_deg": data.get("femur_deg"), "tibia_deg": data.get("tibia_deg")})
         elif topic == "job":
             last_job = data
-    links = _link_figures(db, run_id)
+    links = {name: link.figures() for name, link in tally.links.items()}
     return {
         "repetitions": max(link["repetitions"] for link in links.values()),
         "links": links,
@@ -157,18 +216,22 @@ def _from_records(db: Session, run_id: int, count: int, first: int | None, last:
 
 
 class Reports:
-    """Session reports, those of ended runs kept while their records stay the same.
+    """Session reports, with what they were computed from kept for the next ask.
 
-    A patient's page asks the report of each of their runs, and a 30-minute
-    run's figures take about half a second to compute (bench/webapp/bench_report.py).
-    Records are only ever added (a late one can fill a hole after the run
-    ended), and seqs are unique within a run, so the same count, first and
-    last seq mean the same records: a kept report is given only then. At most
-    ``size`` are kept, the least recently asked going first."""
+    A patient's page asks the report of each of their runs, and the run
+    panel the report of a running one; a 30-minute run's figures take about
+    half a second to compute from nothing (bench/webapp/bench_report.py).
+    Records are only ever added (a late one can fill a hole, even after the
+    run ended), and seqs are unique within a run. So per run this keeps its
+    links' tally (:func:`_tally_links`: the next ask reads only the records
+    after it, unless one came before its end) and, once the run has ended,
+    the report's figures, given again while the count and first and last
+    seq of its records are the same. At most ``size`` runs are kept, the
+    least recently asked going first."""
 
     def __init__(self, size: int = 512) -> None:
         self.size = size
-        self._kept: OrderedDict[tuple[int, float], tuple[tuple, dict[str, Any]]] = OrderedDict()
+        self._kept: OrderedDict[tuple[int, float], _Kept] = OrderedDict()
         self._lock = threading.Lock()  # endpoints run on worker threads
 
     def report(self, db: Session, run: Run) -> dict[str, Any]:
@@ -179,16 +242,17 @@ class Reports:
             kept = self._kept.get(key)
             if kept is not None:
                 self._kept.move_to_end(key)
-        if kept is not None and kept[0] == signature:
-            figures = kept[1]
+        if kept is not None and kept.figures is not None and kept.signature == signature:
+            figures = kept.figures
         else:
-            figures = _from_records(db, run.id, count, first, last)
-            if run.state in TERMINAL_JOB_STATES:
-                with self._lock:
-                    self._kept[key] = (signature, figures)
-                    self._kept.move_to_end(key)
-                    while len(self._kept) > self.size:
-                        self._kept.popitem(last=False)
+            tally = _tally_links(db, run.id, kept.tally if kept is not None else None, count, last)
+            figures = _from_records(db, run.id, count, first, last, tally)
+            ended = run.state in TERMINAL_JOB_STATES
+            with self._lock:
+                self._kept[key] = _Kept(signature, figures if ended else None, tally)
+                self._kept.move_to_end(key)
+                while len(self._kept) > self.size:
+                    self._kept.popitem(last=False)
         figures = copy.deepcopy(figures)  # the caller may change what it is given
         return {
             "run_id": run.id, "job_id": run.job_id, "device_id": run.device_id, "patient_id": run.patient_id,
@@ -198,3 +262,10 @@ class Reports:
             "planned_s": run.planned_s,
             "records": {**figures["records"], "unavailable_from_gateway": run.gaps},
         }
+
+
+@dataclass
+class _Kept:
+    signature: tuple[int, int | None, int | None]  # the run's record count, first and last seq
+    figures: dict[str, Any] | None  # the report's, once the run has ended
+    tally: _Tally
