@@ -7,8 +7,8 @@ records later (``Reports`` keeps its links' tally and reads only what came
 after it), of an ended one (kept while its records stay the same), and
 ``telemetry_rows(max_points=500)`` (what the console's plot asks), on a real
 SQLite database migrated as the webapp does, holding one run of N records at
-100 Hz (a sine on each link at the encoders' 0.09° resolution, a job record
-every 1000), the process otherwise idle.
+100 Hz (a sine on each link at the encoders' 0.09° resolution, flickering a
+count at random, a job record every 1000), the process otherwise idle.
 
     .venv/bin/python bench/webapp/bench_report.py [--seconds 60 300 1800] [--repeat 20]
 """
@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import random
 import statistics
 import tempfile
 import time
@@ -35,7 +36,7 @@ ENCODER_DEG = 360 / 4000  # plant_params.hpp: 4000 counts a revolution
 
 def _records(run_id: int, count: int, first_seq: int = 0) -> list[dict]:
     """``count`` records in seq order from ``first_seq``: state reports, and every 1000th a job progress record."""
-    rows = []
+    rows, jitter = [], random.Random(first_seq)
     for seq in range(first_seq, first_seq + count):
         t = seq / REPORT_HZ
         common = {"run_id": run_id, "seq": seq, "gateway_time_s": 1000.0 + t}
@@ -43,7 +44,8 @@ def _records(run_id: int, count: int, first_seq: int = 0) -> list[dict]:
             rows.append({**common, "topic": "job", "kind": "progress",
                          "payload": json.dumps({"seq": seq, "gateway_time_s": 1000.0 + t, "elapsed_s": t})})
             continue
-        femur, tibia = (round(angle / ENCODER_DEG) * ENCODER_DEG for angle in (30 + 25 * math.sin(t), 40 + 30 * math.sin(t + 0.5)))
+        femur, tibia = (round(angle / ENCODER_DEG + jitter.choice((-1, 0, 0, 1))) * ENCODER_DEG  # ± a count, at random
+                        for angle in (30 + 25 * math.sin(t), 40 + 30 * math.sin(t + 0.5)))
         links = {"femur_reference_deg": femur + 0.3, "femur_position_deg": femur, "femur_velocity_deg_s": 25 * math.cos(t),
                  "tibia_reference_deg": tibia - 0.2, "tibia_position_deg": tibia, "tibia_velocity_deg_s": 30 * math.cos(t)}
         rows.append({**common, "topic": "state", "kind": None, "device_time_us": int(t * 1e6), "device_state": "running",

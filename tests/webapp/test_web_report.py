@@ -15,7 +15,7 @@ from sqlalchemy import insert
 
 from rehap_webapp.db.engine import Database
 from rehap_webapp.db.models import Patient, Routine, RoutineVersion, Run, RunRecord
-from rehap_webapp.report import Reports, _repetitions, telemetry_rows
+from rehap_webapp.report import Reports, _Kept, _LinkTally, _repetitions, _tally_links, telemetry_rows
 
 
 @pytest.fixture(scope="module")
@@ -202,3 +202,50 @@ def test_a_running_runs_report_asked_as_its_records_arrive_is_its_definition_ove
             for name, value in want["links"][link].items():
                 assert got["links"][link][name] == pytest.approx(value, abs=2e-4), (link, name)
         assert (got["repetitions"], got["records"]) == (want["repetitions"], want["records"])
+
+
+@settings(max_examples=500, deadline=None)
+@given(steps=st.lists(st.sampled_from([0.0, 0.09, -0.09, 0.18, -0.18, 2.5, -2.5, 4.9, -4.9, 5.0, -5.0, 12.0, -12.0]),
+                      max_size=400),
+       start=angle, cuts=st.lists(st.integers(0, 400), max_size=4))
+def test_repetitions_on_the_kept_turning_points_are_those_on_every_position(steps, start, cuts) -> None:
+    """Fed in pieces, as the records arrive: what is kept counts as every position would, and keeps the extremes."""
+    values = [start]
+    for step in steps:
+        values.append(round(values[-1] + step, 2))
+    link = _LinkTally()
+    for a, b in zip([0, *sorted(cuts)], [*sorted(cuts), len(values)]):
+        link.add_positions(values[a:b])
+    assert _repetitions(link.turns) == _repetitions(values)
+    assert (min(link.turns), max(link.turns), link.turns[0], link.turns[-1]) == (min(values), max(values), values[0], values[-1])
+
+
+def test_a_jittering_hold_keeps_a_few_turning_points_not_one_a_sample() -> None:
+    link = _LinkTally()
+    link.add_positions([30.0 + 20 * math.sin(i / 50) for i in range(400)])  # about one excursion and a half
+    link.add_positions([10.0 + 0.09 * (i % 2) for i in range(20_000)])  # then held, the encoder flickering a count
+    assert len(link.turns) <= 6, link.turns
+
+
+def test_an_older_view_of_a_running_run_neither_double_counts_nor_replaces_a_newer_tally(db) -> None:
+    """Two requests for the same run: B read the run's records (50) before A, which has since kept a
+    tally through 100. B must not extend A's tally from 50, nor store its own older one."""
+    run = _new_run(db)
+    _store(db, run.id, _states(0, 101))
+    with db.sessions() as session:
+        newer = _tally_links(session, run.id, None, 101, 100)
+        older = _tally_links(session, run.id, newer, 51, 50)  # B: count and last read before A's tally
+        alone = _tally_links(session, run.id, None, 51, 50)
+        assert older.links["femur"].count == alone.links["femur"].count == 51
+        assert older.links["femur"].turns == alone.links["femur"].turns
+        # The same through Reports: what is kept is newer than what this request sees
+        # (kept as if read at seq 100, while this request reads up to 50 only)
+        reports, key = Reports(), (run.id, run.created_s)
+        older_view = _new_run(db)
+        _store(db, older_view.id, _states(0, 51))
+        ahead = _tally_links(session, run.id, None, 101, 100)
+        reports._kept[(older_view.id, older_view.created_s)] = _Kept((101, 0, 100), None, ahead)
+        got = reports.report(session, session.get(Run, older_view.id))
+        assert got["links"]["femur"]["repetitions"] == _repetitions([r["femur"]["position_deg"] for r in _states(0, 51)])
+        assert reports._kept[(older_view.id, older_view.created_s)].tally is ahead  # not replaced by an older one
+        assert key not in reports._kept

@@ -54,17 +54,21 @@ def telemetry_rows(db: Session, run_id: int, max_points: int | None = None) -> t
         stride = math.ceil(total / max_points)
         # ranked on the (run_id, topic, seq) index alone, then only the rows picked are read:
         # every stride-th from the first, and the end of the run always shown
-        ranked = select(RunRecord.seq, func.row_number().over(order_by=RunRecord.seq).label("rank")).where(*state).subquery()
-        picked = select(ranked.c.seq).where(or_((ranked.c.rank - 1) % stride == 0, ranked.c.rank == total))
+        ranked = select(RunRecord.seq, func.row_number().over(order_by=RunRecord.seq).label("rank"),
+                        func.count().over().label("states")).where(*state).subquery()  # (states: in this snapshot)
+        picked = select(ranked.c.seq).where(or_((ranked.c.rank - 1) % stride == 0, ranked.c.rank == ranked.c.states))
         query = select(*_COLUMNS).where(*state, RunRecord.seq.in_(picked)).order_by(RunRecord.seq)
     return [tuple(r) for r in db.execute(query)], total
+
+
+MIN_HYSTERESIS_DEG = 5.0
 
 
 def _repetitions(values: list[float]) -> int:
     """Peaks confirmed by a fall of at least the hysteresis after a rise of at least it."""
     if not values:
         return 0
-    hysteresis = max(5.0, 0.2 * (max(values) - min(values)))
+    hysteresis = max(MIN_HYSTERESIS_DEG, 0.2 * (max(values) - min(values)))
     direction, low, high, extreme, peaks = 0, values[0], values[0], values[0], 0
     for value in values:
         if direction == 0:
@@ -98,10 +102,12 @@ class _LinkTally:
     hi: float = -math.inf
     squares: float = 0.0  # of the tracking error
     worst: float = 0.0  # largest |tracking error|
-    # The positions' turning points: the first, each one where the motion turns, and the last.
-    # Repetitions counted on them are those counted on every position (a repeated value changes
-    # nothing, and within a monotone stretch only its end can start or confirm an excursion), and
-    # they hold the extremes the hysteresis is taken from; a smooth exercise has a few per turn.
+    # The positions' turning points: the first, each one where the motion turns, and the last,
+    # less the wiggles. Repetitions counted on them are those counted on every position: a
+    # repeated value changes nothing; within a monotone stretch only its end can start or
+    # confirm an excursion; and a turn and back smaller than the smallest hysteresis (5°) inside
+    # a stretch that goes on past both ends (sensor jitter, a pause) can do neither. They keep
+    # the extremes the hysteresis is taken from, and grow with excursions, not with samples.
     turns: list[float] = field(default_factory=list)
 
     def add_positions(self, positions: Iterable[float]) -> None:
@@ -113,6 +119,12 @@ class _LinkTally:
                 turns[-1] = position  # the same way on: the stretch's end moves
             else:
                 turns.append(position)
+            while len(turns) >= 4:  # a, b, c, d: is b-c a wiggle inside the stretch from a to d?
+                a, b, c, d = turns[-4:]
+                if abs(b - c) < MIN_HYSTERESIS_DEG and min(a, d) <= min(b, c) and max(b, c) <= max(a, d):
+                    del turns[-3:-1]
+                else:
+                    break
 
     def figures(self) -> dict[str, Any]:
         if not self.count:
@@ -142,8 +154,10 @@ def _tally_links(db: Session, run_id: int, before: _Tally | None, records: int, 
 
     Extremes and sums are the database's over the new records; only their positions, in order,
     are read into Python (for the turning points)."""
-    if before is not None and db.scalar(select(func.count()).select_from(RunRecord).where(
-            RunRecord.run_id == run_id, RunRecord.seq <= before.through_seq)) != before.records:
+    if before is not None and (
+            last is None or before.through_seq > last or before.records > records  # read after ours: newer
+            or db.scalar(select(func.count()).select_from(RunRecord).where(
+                RunRecord.run_id == run_id, RunRecord.seq <= before.through_seq)) != before.records):
         before = None
     links = ({name: dataclasses.replace(link, turns=list(link.turns)) for name, link in before.links.items()}
              if before is not None else {name: _LinkTally() for name in _LINKS})
@@ -175,15 +189,16 @@ def _holes(db: Session, run_id: int, count: int, first: int | None, last: int | 
     if count == 0 or last - first + 1 == count:  # seqs are unique: none missing, nothing to scan
         return []
     following = (select(RunRecord.seq, func.lead(RunRecord.seq).over(order_by=RunRecord.seq).label("next"))
-                 .where(RunRecord.run_id == run_id).subquery())
+                 .where(RunRecord.run_id == run_id, RunRecord.seq <= last).subquery())
     return [list(hole) for hole in db.execute(
         select(following.c.seq + 1, following.c.next - 1)
         .where(following.c.next != following.c.seq + 1).order_by(following.c.seq))]
 
 
-def _duration_s(db: Session, run_id: int) -> float:
-    """Device time from the first state of the run to its last (seq order)."""
-    timed = (RunRecord.run_id == run_id, RunRecord.topic == "state", RunRecord.device_time_us.is_not(None))
+def _duration_s(db: Session, run_id: int, last: int) -> float:
+    """Device time from the first state of the run to its last (seq order, up to ``last``)."""
+    timed = (RunRecord.run_id == run_id, RunRecord.topic == "state", RunRecord.device_time_us.is_not(None),
+             RunRecord.seq <= last)
     first = db.scalar(select(RunRecord.device_time_us).where(*timed).order_by(RunRecord.seq).limit(1))
     last = db.scalar(select(RunRecord.device_time_us).where(*timed).order_by(RunRecord.seq.desc()).limit(1))
     return round((last - first) / 1e6, 3) if first is not None and last is not None else 0.0
@@ -191,11 +206,14 @@ def _duration_s(db: Session, run_id: int) -> float:
 
 def _from_records(db: Session, run_id: int, count: int, first: int | None, last: int | None,
                   tally: _Tally) -> dict[str, Any]:
-    """Everything in the report that comes from the run's records (``tally``: its links)."""
+    """Everything in the report that comes from the run's records up to ``last`` (``tally``: its
+    links), so that records stored while it is computed are in none of it."""
+    upto = -1 if last is None else last
     # Two ranges of the (run_id, topic, seq) index, sorted here: with `!=`, or with ORDER BY seq,
     # SQLite walks every record of the run instead (40 ms at 180 000 records, under 1 ms so).
     others = sorted(db.execute(select(RunRecord.seq, RunRecord.topic, RunRecord.kind, RunRecord.payload).where(
-        RunRecord.run_id == run_id, or_(RunRecord.topic < "state", RunRecord.topic > "state"))).all())
+        RunRecord.run_id == run_id, or_(RunRecord.topic < "state", RunRecord.topic > "state"),
+        RunRecord.seq <= upto)).all())
     faults, last_job = [], None
     for _, topic, kind, payload in others:
         data = json.loads(payload)
@@ -209,7 +227,7 @@ def _from_records(db: Session, run_id: int, count: int, first: int | None, last:
         "repetitions": max(link["repetitions"] for link in links.values()),
         "links": links,
         "faults": faults,
-        "duration_s": _duration_s(db, run_id),
+        "duration_s": _duration_s(db, run_id, upto),
         "executed_s": last_job["elapsed_s"] if last_job else 0.0,
         "records": {"count": count, "first_seq": first, "last_seq": last, "holes": _holes(db, run_id, count, first, last)},
     }
@@ -249,8 +267,10 @@ class Reports:
             figures = _from_records(db, run.id, count, first, last, tally)
             ended = run.state in TERMINAL_JOB_STATES
             with self._lock:
-                self._kept[key] = _Kept(signature, figures if ended else None, tally)
-                self._kept.move_to_end(key)
+                current = self._kept.get(key)
+                if current is None or current.tally.through_seq <= tally.through_seq:  # never an older one
+                    self._kept[key] = _Kept(signature, figures if ended else None, tally)
+                    self._kept.move_to_end(key)
                 while len(self._kept) > self.size:
                     self._kept.popitem(last=False)
         figures = copy.deepcopy(figures)  # the caller may change what it is given
