@@ -49,16 +49,18 @@ def telemetry_rows(db: Session, run_id: int, max_points: int | None = None) -> t
     does not bring every record into Python."""
     state = (RunRecord.run_id == run_id, RunRecord.topic == "state")
     total = db.scalar(select(func.count()).select_from(RunRecord).where(*state)) or 0
-    query = select(*_COLUMNS).where(*state).order_by(RunRecord.seq)
-    if max_points is not None and total > max_points:
-        stride = math.ceil(total / max_points)
-        # ranked on the (run_id, topic, seq) index alone, then only the rows picked are read:
-        # every stride-th from the first, and the end of the run always shown
-        ranked = select(RunRecord.seq, func.row_number().over(order_by=RunRecord.seq).label("rank"),
-                        func.count().over().label("states")).where(*state).subquery()  # (states: in this snapshot)
-        picked = select(ranked.c.seq).where(or_((ranked.c.rank - 1) % stride == 0, ranked.c.rank == ranked.c.states))
-        query = select(*_COLUMNS).where(*state, RunRecord.seq.in_(picked)).order_by(RunRecord.seq)
-    return [tuple(r) for r in db.execute(query)], total
+    if max_points is None or total <= max_points:
+        return [tuple(r) for r in db.execute(select(*_COLUMNS).where(*state).order_by(RunRecord.seq))], total
+    stride = math.ceil(total / max_points)
+    # ranked on the (run_id, topic, seq) index alone, then only the rows picked are read: every
+    # stride-th from the first, then the newest (asked last: states stored meanwhile end the plot)
+    ranked = select(RunRecord.seq, func.row_number().over(order_by=RunRecord.seq).label("rank")).where(*state).subquery()
+    picked = select(ranked.c.seq).where((ranked.c.rank - 1) % stride == 0)
+    rows = [tuple(r) for r in db.execute(select(*_COLUMNS).where(*state, RunRecord.seq.in_(picked)).order_by(RunRecord.seq))]
+    newest = db.execute(select(*_COLUMNS).where(*state).order_by(RunRecord.seq.desc()).limit(1)).one()
+    if rows[-1][0] != newest[0]:
+        rows.append(tuple(newest))
+    return rows, total
 
 
 MIN_HYSTERESIS_DEG = 5.0
@@ -211,9 +213,11 @@ def _from_records(db: Session, run_id: int, count: int, first: int | None, last:
     upto = -1 if last is None else last
     # Two ranges of the (run_id, topic, seq) index, sorted here: with `!=`, or with ORDER BY seq,
     # SQLite walks every record of the run instead (40 ms at 180 000 records, under 1 ms so).
-    others = sorted(db.execute(select(RunRecord.seq, RunRecord.topic, RunRecord.kind, RunRecord.payload).where(
-        RunRecord.run_id == run_id, or_(RunRecord.topic < "state", RunRecord.topic > "state"),
-        RunRecord.seq <= upto)).all())
+    # (bounded here, not in SQL: `seq <= upto` there makes SQLite walk the run again)
+    others = sorted(row for row in db.execute(select(RunRecord.seq, RunRecord.topic, RunRecord.kind, RunRecord.payload)
+                                              .where(RunRecord.run_id == run_id,
+                                                     or_(RunRecord.topic < "state", RunRecord.topic > "state")))
+                    if row[0] <= upto)
     faults, last_job = [], None
     for _, topic, kind, payload in others:
         data = json.loads(payload)
