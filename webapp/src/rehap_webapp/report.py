@@ -209,7 +209,9 @@ def _duration_s(db: Session, run_id: int, last: int) -> float:
 def _from_records(db: Session, run_id: int, count: int, first: int | None, last: int | None,
                   tally: _Tally) -> dict[str, Any]:
     """Everything in the report that comes from the run's records up to ``last`` (``tally``: its
-    links), so that records stored while it is computed are in none of it."""
+    links): records stored after ``last`` while it is computed are in none of it. (A late one at or
+    before ``last`` may be in some parts of this answer only; the count it changes makes the next
+    ask compute them all again.)"""
     upto = -1 if last is None else last
     # Two ranges of the (run_id, topic, seq) index, sorted here: with `!=`, or with ORDER BY seq,
     # SQLite walks every record of the run instead (40 ms at 180 000 records, under 1 ms so).
@@ -272,7 +274,8 @@ class Reports:
             ended = run.state in TERMINAL_JOB_STATES
             with self._lock:
                 current = self._kept.get(key)
-                if current is None or current.tally.through_seq <= tally.through_seq:  # never an older one
+                if current is None or (current.tally.through_seq, current.tally.records) <= (
+                        tally.through_seq, tally.records):  # never an older one
                     self._kept[key] = _Kept(signature, figures if ended else None, tally)
                     self._kept.move_to_end(key)
                 while len(self._kept) > self.size:
