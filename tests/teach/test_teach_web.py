@@ -16,6 +16,7 @@ import pytest
 from starlette.websockets import WebSocketDisconnect
 
 from rehap_routines import Pose, check, parse_limits, trajectory
+from rehap_webapp.teach.geometry import teach_line
 from teach_harness import PATIENT, camera_message, make_web, client_message, server_messages, viser_subprotocol, wait_for
 
 ORIGIN = {"origin": "https://testserver"}
@@ -384,3 +385,28 @@ def test_replay_shows_rehap_routines_poses(web, therapist, patient_id) -> None:
         # when it ends, the leg is back where the therapist left it; the next line starts at the routine's end
         assert angle_from_wxyz("femur", scene.h["femur"].wxyz) == pytest.approx(view.pose.femur_deg)
         assert view.state()["from_pose"] == {"femur_deg": compiled.end.femur_deg, "tibia_deg": compiled.end.tibia_deg}
+
+
+def test_an_editor_text_older_than_a_taught_line_does_not_move_where_the_next_starts(web, therapist, patient_id) -> None:
+    """The console posts its editor's text after each change (debounced); one taken before the
+    newest taught line reached the editor can arrive after that line was taught. The next line
+    still starts where the newest taught line ends (CI once saw it start from the one before)."""
+    view_id = _session(therapist, patient_id)["view"]
+    lines = []
+    for femur, tibia in ((20, 30), (50, 10)):
+        therapist.post("/api/teach/pose", json={"view": view_id, "femur_deg": femur, "tibia_deg": tibia})
+        lines.append(therapist.post("/api/teach/add", json={"view": view_id}).json())
+    stale = "t10a10b5\n" + lines[0]["text"] + "\n"  # the editor's text before the second line came
+    assert therapist.post("/api/teach/routine", json={"view": view_id, "routine_text": stale,
+                                                      "taught_through": lines[0]["seq"]}).status_code == 200
+    therapist.post("/api/teach/pose", json={"view": view_id, "femur_deg": 35, "tibia_deg": 60})
+    third = therapist.post("/api/teach/add", json={"view": view_id}).json()
+    text = "t10a10b5\n" + "\n".join(line["text"] for line in (*lines, third)) + "\n"
+    taught = check(text, "taught", LIMITS, Pose(0, 0))
+    assert third["text"] == teach_line(Pose(50, 10), Pose(35, 60), LIMITS).text and taught.end == Pose(35, 60)
+    # an up-to-date text (or one without taught_through: the editor's own edits) moves it to its end
+    therapist.post("/api/teach/routine", json={"view": view_id, "routine_text": "t10a10b5\n",
+                                               "taught_through": third["seq"]})
+    therapist.post("/api/teach/pose", json={"view": view_id, "femur_deg": 30, "tibia_deg": 20})
+    fourth = therapist.post("/api/teach/add", json={"view": view_id}).json()
+    assert fourth["text"] == teach_line(Pose(10, 5), Pose(30, 20), LIMITS).text

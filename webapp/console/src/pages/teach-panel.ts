@@ -128,14 +128,17 @@ export function teachPanel(box: HTMLElement, context: EditorContext): () => void
   const onEdit = () => {
     window.clearTimeout(routineTimer);
     routineTimer = window.setTimeout(() => {
-      if (view) post("/api/teach/routine", { view, routine_text: context.view.state.doc.toString() }).catch(() => {});
+      // with the newest taught line the text has: a late post must not move where the next one starts
+      if (view) post("/api/teach/routine", { view, routine_text: context.view.state.doc.toString(), taught_through: after })
+        .catch(() => {});
     }, ROUTINE_DEBOUNCE_MS);
   };
   add.onclick = () => addPosition();
   replay.onclick = async () => {
     if (!view) return;
     try {
-      await post("/api/teach/replay", { view, speed: Number(speed.value), routine_text: context.view.state.doc.toString() });
+      await post("/api/teach/replay", { view, speed: Number(speed.value), routine_text: context.view.state.doc.toString(),
+                                        taught_through: after });
     } catch (error) { fail(error); }
   };
   stop.onclick = () => { if (view) post("/api/teach/replay/stop", { view }).catch(fail); };

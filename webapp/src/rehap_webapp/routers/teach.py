@@ -87,12 +87,19 @@ class SessionIn(BaseModel):
     view: ViewId | None = Field(default=None, description="reload this view of yours (default: a new view)")
 
 
+TAUGHT_THROUGH = Field(default=None, ge=0, le=2**63 - 1,
+                       description="the seq of the newest taught line the text has (from /api/teach/lines): "
+                                   "a text older than a taught line does not move where the next one starts")
+
+
 class RoutineIn(ViewIn):
     routine_text: str = Field(max_length=MAX_ROUTINE_CHARS)
+    taught_through: int | None = TAUGHT_THROUGH
 
 
 class ReplayIn(ViewIn):
     routine_text: str | None = Field(default=None, max_length=MAX_ROUTINE_CHARS)
+    taught_through: int | None = TAUGHT_THROUGH
     speed: float = Field(default=1.0, ge=0.1, le=20.0)
 
 
@@ -124,7 +131,7 @@ async def read_session(request: Request, view: str = Query(**VIEW_ID), who: Prin
 async def load_routine(body: RoutineIn, request: Request, who: Principal = Depends(THERAPIST)) -> dict[str, Any]:
     """The editor's text changed: replays use it, and the next line starts where it ends."""
     view = _view(request, who, body.view)
-    await _in_thread(lambda: view.set_routine(body.routine_text))
+    await _in_thread(lambda: view.set_routine(body.routine_text, body.taught_through))
     return view.state()
 
 
@@ -164,7 +171,7 @@ async def replay(body: ReplayIn, request: Request, who: Principal = Depends(THER
     """Plays the routine on the virtual leg (rehap_routines' trajectory) at ``speed`` times real time."""
     view = _view(request, who, body.view)
     try:
-        await _in_thread(lambda: view.start_replay(body.speed, body.routine_text))
+        await _in_thread(lambda: view.start_replay(body.speed, body.routine_text, body.taught_through))
     except ValueError as exc:
         raise ApiError(422, str(exc), errors=view.routine_errors) from None
     return view.state()

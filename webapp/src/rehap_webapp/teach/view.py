@@ -125,17 +125,22 @@ class TeachView:
             for scene in list(self.scenes.values()):
                 scene.rebuild()
 
-    def set_routine(self, routine_text: str) -> None:
+    def set_routine(self, routine_text: str, taught_through: int | None = None) -> None:
         with self.lock:
-            self._set_routine(routine_text)
+            self._set_routine(routine_text, taught_through)
             self._each("refresh_panel")
 
-    def _set_routine(self, routine_text: str) -> None:
+    def _set_routine(self, routine_text: str, taught_through: int | None = None) -> None:
+        """``taught_through``: the newest taught line the editor's text has (its seq). A text sent
+        before a newer line reached the editor (the console's debounced post, late) must not move
+        where the next line starts back to where that text ends: it starts after the newest line."""
         self.routine_text = routine_text
         try:
             self.routine = check(routine_text, "editor", self.patient.limits, self.start_pose)
             self.routine_errors = []
             self.from_pose = self.routine.end
+            if taught_through is not None and self.lines and self.lines[-1].seq > taught_through:
+                self.from_pose = Pose(femur_deg=self.lines[-1].femur_deg, tibia_deg=self.lines[-1].tibia_deg)
         except RoutineError as exc:
             self.routine = None
             self.routine_errors = [{"line": d.line, "col": d.column, "message": d.message} for d in exc.diagnostics]
@@ -235,10 +240,10 @@ class TeachView:
 
     # ------------------------------------------------------------------ replay
 
-    def start_replay(self, speed: float = 1.0, routine_text: str | None = None) -> None:
+    def start_replay(self, speed: float = 1.0, routine_text: str | None = None, taught_through: int | None = None) -> None:
         with self.lock:
             if routine_text is not None:
-                self._set_routine(routine_text)
+                self._set_routine(routine_text, taught_through)
             if self.routine is None:
                 raise ValueError("the routine does not check against this patient's limits: "
                                  + "; ".join(f"{e['line']}:{e['col']}: {e['message']}" for e in self.routine_errors[:3]))
