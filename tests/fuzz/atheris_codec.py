@@ -39,6 +39,7 @@ def one_input(data: bytes) -> None:
     if provider.ConsumeBool():
         sent = Frame(provider.ConsumeIntInRange(0, 255), provider.ConsumeBytes(provider.ConsumeIntInRange(0, MAX_PAYLOAD_BYTES)))
     stream = provider.ConsumeBytes(provider.remaining_bytes())
+    ours_at = len(stream) + 1  # where the sent frame starts, after its sync byte
     if sent is not None:
         # then filler, as a live link's heartbeats: garbage may end in a truncated candidate that
         # swallows the frame's bytes until a frame's worth has arrived; the rescan then finds it
@@ -51,8 +52,14 @@ def one_input(data: bytes) -> None:
     framed = sum(len(f.payload) + 5 for f in frames)
     assert framed + counters.filler_bytes + counters.discarded_bytes + decoder.buffered == len(stream)
     assert counters.frames == len(frames) and decoder.buffered < MAX_FRAME_BYTES
-    if sent is not None:
-        assert frames and frames[-1] == sent, (frames[-1:], sent)
+    if sent is not None and not (frames and frames[-1] == sent):
+        # Only a frame the garbage begins whose CRC is right over the sent frame's bytes may hide
+        # them: no framing can tell it from data (a 1 in 65 536 chance for random bytes; the
+        # fuzzer, steered by the CRC's comparison, finds one). Anything else is a decoder's fault.
+        assert frames, ([], sent)
+        hiding = encode_frame(frames[-1].seq, frames[-1].payload)
+        at = stream.find(hiding)
+        assert 0 <= at < ours_at < at + len(hiding), (frames[-1:], sent)
     for frame in frames:
         try:
             message = decode_payload(frame.payload)

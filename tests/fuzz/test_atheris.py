@@ -29,3 +29,19 @@ def test_the_fuzzer_finds_no_failing_input(harness, tmp_path) -> None:
     assert done.returncode == 0 and not crashes, f"exit {done.returncode}, {crashes}:\n{log[-4000:]}"
     runs = int(re.search(r"stat::number_of_executed_units:\s*(\d+)", log).group(1))
     assert runs >= 200, log[-2000:]  # it really fuzzed (a few hundred inputs even on a loaded machine)
+
+
+# Inputs the fuzzer found that a harness wrongly failed on, run again each time (libFuzzer runs
+# the files it is given, once each). The codec's: garbage that begins a frame whose CRC is right
+# over the sent frame's bytes, found in CI steered by the CRC's comparison; that frame is data.
+FOUND = {"atheris_codec.py": [bytes.fromhex("dbdb007e5b2ff389f7d08108") + bytes(77)]}
+
+
+@pytest.mark.parametrize("harness,found", [(h, f) for h, inputs in FOUND.items() for f in inputs],
+                         ids=lambda v: v if isinstance(v, str) else v[:6].hex())
+def test_an_input_found_before_passes(harness, found, tmp_path) -> None:
+    path = tmp_path / "found"
+    path.write_bytes(found)
+    done = subprocess.run([sys.executable, str(HERE / harness), str(path)],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 0, (done.stdout + done.stderr)[-3000:]

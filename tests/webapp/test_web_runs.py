@@ -68,7 +68,9 @@ def test_a_run_driven_through_the_api_completes_and_is_stored_whole(live_web, st
     full = client.get(f"/api/runs/{run['id']}/telemetry").json()
     ours = [r[0] for r in full["rows"]]
     report = client.get(f"/api/runs/{run['id']}/report").json()
-    # every record the gateway made during the job, and nothing else
+    # every record the gateway made during the job, and nothing else (it publishes a record, then
+    # commits it with the next ~100 ms: the webapp may hold the last ones before the gateway's file)
+    assert wait_for(lambda: gateway_seqs(stack, run["job_id"])[-1:] == [report["records"]["last_seq"]], 5)
     gateway = gateway_seqs(stack, run["job_id"])
     assert report["records"]["count"] == len(gateway) and report["records"]["holes"] == []
     assert report["records"]["first_seq"] == gateway[0] and report["records"]["last_seq"] == gateway[-1]
