@@ -110,9 +110,13 @@ class ReplayIn(ViewIn):
 async def open_session(body: SessionIn, request: Request, who: Principal = Depends(THERAPIST),
                        db: Session = DB) -> dict[str, Any]:
     """Opens a teach view for a patient (link lengths, limits) with the editor's routine."""
-    patient = get_patient(db, body.patient_id)
-    lengths = link_lengths(patient.height_m)
-    chosen = TeachPatient(patient.id, patient.name, lengths["femur"], lengths["tibia"], patient_limits(patient))
+
+    def chosen_patient() -> TeachPatient:  # on a thread: a pool checkout or a query must not hold the event loop
+        patient = get_patient(db, body.patient_id)
+        lengths = link_lengths(patient.height_m)
+        return TeachPatient(patient.id, patient.name, lengths["femur"], lengths["tibia"], patient_limits(patient))
+
+    chosen = await _in_thread(chosen_patient)
     start = Pose(body.start.femur_deg, body.start.tibia_deg) if body.start else None
     try:
         view = await _in_thread(lambda: _teach(request).open_view(
