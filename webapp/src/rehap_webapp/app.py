@@ -31,8 +31,8 @@ from .report import Reports
 from .routers import auth, capture, devices, patients, preferences, routines, runs
 from .routers import teach as teach_router
 from .settings import WebSettings
-from .timing import ServerTiming
 from .teach import TeachServer
+from .timing import ServerTiming
 
 __all__ = ["create_app"]
 

@@ -197,10 +197,10 @@ def _holes(db: Session, run_id: int, count: int, first: int | None, last: int | 
         .where(following.c.next != following.c.seq + 1).order_by(following.c.seq))]
 
 
-def _duration_s(db: Session, run_id: int, last: int) -> float:
-    """Device time from the first state of the run to its last (seq order, up to ``last``)."""
+def _duration_s(db: Session, run_id: int, upto: int) -> float:
+    """Device time from the first state of the run to its last (seq order, up to seq ``upto``)."""
     timed = (RunRecord.run_id == run_id, RunRecord.topic == "state", RunRecord.device_time_us.is_not(None),
-             RunRecord.seq <= last)
+             RunRecord.seq <= upto)
     first = db.scalar(select(RunRecord.device_time_us).where(*timed).order_by(RunRecord.seq).limit(1))
     last = db.scalar(select(RunRecord.device_time_us).where(*timed).order_by(RunRecord.seq.desc()).limit(1))
     return round((last - first) / 1e6, 3) if first is not None and last is not None else 0.0
@@ -213,9 +213,9 @@ def _from_records(db: Session, run_id: int, count: int, first: int | None, last:
     before ``last`` may be in some parts of this answer only; the count it changes makes the next
     ask compute them all again.)"""
     upto = -1 if last is None else last
-    # Two ranges of the (run_id, topic, seq) index, sorted here: with `!=`, or with ORDER BY seq,
-    # SQLite walks every record of the run instead (40 ms at 180 000 records, under 1 ms so).
-    # (bounded here, not in SQL: `seq <= upto` there makes SQLite walk the run again)
+    # Two ranges of the (run_id, topic, seq) index, sorted and bounded to `upto` here: with `!=`,
+    # ORDER BY seq or `seq <= upto` in SQL, SQLite walks every record of the run instead (40 ms
+    # at 180 000 records, under 1 ms so).
     others = sorted(row for row in db.execute(select(RunRecord.seq, RunRecord.topic, RunRecord.kind, RunRecord.payload)
                                               .where(RunRecord.run_id == run_id,
                                                      or_(RunRecord.topic < "state", RunRecord.topic > "state")))
