@@ -8,7 +8,8 @@ after it), of an ended one (kept while its records stay the same), and
 ``telemetry_rows(max_points=500)`` (what the console's plot asks), on a real
 SQLite database migrated as the webapp does, holding one run of N records at
 100 Hz (a sine on each link at the encoders' 0.09° resolution, flickering a
-count at random, a job record every 1000), the process otherwise idle.
+count at random, a job progress record every tenth, as the gateway publishes it: every 100 ms),
+the process otherwise idle.
 
     .venv/bin/python bench/webapp/bench_report.py [--seconds 60 300 1800] [--repeat 20]
 """
@@ -35,12 +36,12 @@ ENCODER_DEG = 360 / 4000  # plant_params.hpp: 4000 counts a revolution
 
 
 def _records(run_id: int, count: int, first_seq: int = 0) -> list[dict]:
-    """``count`` records in seq order from ``first_seq``: state reports, and every 1000th a job progress record."""
+    """``count`` records in seq order from ``first_seq``: state reports, and every tenth a job progress record."""
     rows, jitter = [], random.Random(first_seq)
     for seq in range(first_seq, first_seq + count):
         t = seq / REPORT_HZ
         common = {"run_id": run_id, "seq": seq, "gateway_time_s": 1000.0 + t}
-        if seq % 1000 == 999:
+        if seq % 10 == 9:
             rows.append({**common, "topic": "job", "kind": "progress",
                          "payload": json.dumps({"seq": seq, "gateway_time_s": 1000.0 + t, "elapsed_s": t})})
             continue

@@ -202,6 +202,8 @@ def test_a_running_runs_report_asked_as_its_records_arrive_is_its_definition_ove
             for name, value in want["links"][link].items():
                 assert got["links"][link][name] == pytest.approx(value, abs=2e-4), (link, name)
         assert (got["repetitions"], got["records"]) == (want["repetitions"], want["records"])
+        assert [f["seq"] for f in got["faults"]] == want["faults"]
+        assert (got["duration_s"], got["executed_s"]) == (want["duration_s"], want["executed_s"])
 
 
 @settings(max_examples=500, deadline=None)
@@ -233,9 +235,9 @@ def test_an_older_view_of_a_running_run_neither_double_counts_nor_replaces_a_new
     run = _new_run(db)
     _store(db, run.id, _states(0, 101))
     with db.sessions() as session:
-        newer = _tally_links(session, run.id, None, 101, 100)
-        older = _tally_links(session, run.id, newer, 51, 50)  # B: count and last read before A's tally
-        alone = _tally_links(session, run.id, None, 51, 50)
+        newer = _tally_links(session, run.id, None, 101, 0, 100)
+        older = _tally_links(session, run.id, newer, 51, 0, 50)  # B: count and last read before A's tally
+        alone = _tally_links(session, run.id, None, 51, 0, 50)
         assert older.links["femur"].count == alone.links["femur"].count == 51
         assert older.links["femur"].turns == alone.links["femur"].turns
         # The same through Reports: what is kept is newer than what this request sees
@@ -243,7 +245,7 @@ def test_an_older_view_of_a_running_run_neither_double_counts_nor_replaces_a_new
         reports, key = Reports(), (run.id, run.created_s)
         older_view = _new_run(db)
         _store(db, older_view.id, _states(0, 51))
-        ahead = _tally_links(session, run.id, None, 101, 100)
+        ahead = _tally_links(session, run.id, None, 101, 0, 100)
         reports._kept[(older_view.id, older_view.created_s)] = _Kept((101, 0, 100), None, ahead)
         got = reports.report(session, session.get(Run, older_view.id))
         assert got["links"]["femur"]["repetitions"] == _repetitions([r["femur"]["position_deg"] for r in _states(0, 51)])

@@ -21,7 +21,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
-from sqlalchemy import func, or_, select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from rehap_gateway.api.models import TERMINAL_JOB_STATES
@@ -142,17 +142,21 @@ class _LinkTally:
 
 @dataclass
 class _Tally:
-    """The links of a run over its records up to ``through_seq``, when it had ``records`` of them."""
+    """The links of a run over its records up to ``through_seq``, when it had ``records`` of them,
+    and the seq ranges missing among those records."""
 
     through_seq: int
     records: int
     links: dict[str, _LinkTally]
+    holes: list[list[int]]
 
 
-def _tally_links(db: Session, run_id: int, before: _Tally | None, records: int, last: int | None) -> _Tally:
-    """The links over every record up to ``last`` (the run has ``records``): ``before`` extended by
-    the records after it, or, if one came since at or before its ``through_seq`` (a hole filled),
-    all of them again. A new tally: ``before`` is not changed (another request may be reading it).
+def _tally_links(db: Session, run_id: int, before: _Tally | None, records: int, first: int | None,
+                 last: int | None) -> _Tally:
+    """The links and holes over every record up to ``last`` (the run has ``records``, from seq
+    ``first``): ``before`` extended by the records after it, or, if one came since at or before its
+    ``through_seq`` (a hole filled), all of them again. A new tally: ``before`` is not changed
+    (another request may be reading it).
 
     Extremes and sums are the database's over the new records; only their positions, in order,
     are read into Python (for the turning points)."""
@@ -164,7 +168,13 @@ def _tally_links(db: Session, run_id: int, before: _Tally | None, records: int, 
     links = ({name: dataclasses.replace(link, turns=list(link.turns)) for name, link in before.links.items()}
              if before is not None else {name: _LinkTally() for name in _LINKS})
     if last is None:
-        return _Tally(-1, 0, links)
+        return _Tally(-1, 0, links, [])
+    if last - first + 1 == records:  # seqs are unique: none missing, nothing to scan
+        holes = []
+    elif before is not None:
+        holes = before.holes + _holes(db, run_id, before.through_seq, last)
+    else:
+        holes = _holes(db, run_id, first, last)
     new = [RunRecord.run_id == run_id, RunRecord.topic == "state", RunRecord.device_state == "running",
            RunRecord.seq <= last]
     if before is not None:
@@ -183,15 +193,13 @@ def _tally_links(db: Session, run_id: int, before: _Tally | None, records: int, 
             link.squares += squares
             link.worst = max(link.worst, worst)
             link.add_positions(row[i] for row in positions)
-    return _Tally(last, records, links)
+    return _Tally(last, records, links, holes)
 
 
-def _holes(db: Session, run_id: int, count: int, first: int | None, last: int | None) -> list[list[int]]:
-    """Seq ranges missing between the run's first record and its last."""
-    if count == 0 or last - first + 1 == count:  # seqs are unique: none missing, nothing to scan
-        return []
+def _holes(db: Session, run_id: int, start: int, last: int) -> list[list[int]]:
+    """Seq ranges missing between the run's records ``start`` and ``last`` (both stored)."""
     following = (select(RunRecord.seq, func.lead(RunRecord.seq).over(order_by=RunRecord.seq).label("next"))
-                 .where(RunRecord.run_id == run_id, RunRecord.seq <= last).subquery())
+                 .where(RunRecord.run_id == run_id, RunRecord.seq >= start, RunRecord.seq <= last).subquery())
     return [list(hole) for hole in db.execute(
         select(following.c.seq + 1, following.c.next - 1)
         .where(following.c.next != following.c.seq + 1).order_by(following.c.seq))]
@@ -213,29 +221,26 @@ def _from_records(db: Session, run_id: int, count: int, first: int | None, last:
     before ``last`` may be in some parts of this answer only; the count it changes makes the next
     ask compute them all again.)"""
     upto = -1 if last is None else last
-    # Two ranges of the (run_id, topic, seq) index, sorted and bounded to `upto` here: with `!=`,
-    # ORDER BY seq or `seq <= upto` in SQL, SQLite walks every record of the run instead (40 ms
-    # at 180 000 records, under 1 ms so).
-    others = sorted(row for row in db.execute(select(RunRecord.seq, RunRecord.topic, RunRecord.kind, RunRecord.payload)
-                                              .where(RunRecord.run_id == run_id,
-                                                     or_(RunRecord.topic < "state", RunRecord.topic > "state")))
-                    if row[0] <= upto)
-    faults, last_job = [], None
-    for _, topic, kind, payload in others:
+    # Each a range of the (run_id, topic, seq) index: the fault events, and the newest job record
+    # alone (the job publishes its progress ten times a second: a 30-minute run has 18 000).
+    faults = []
+    for payload in db.scalars(select(RunRecord.payload).where(
+            RunRecord.run_id == run_id, RunRecord.topic == "event", RunRecord.seq <= upto, RunRecord.kind == "fault")
+            .order_by(RunRecord.seq)):
         data = json.loads(payload)
-        if kind == "fault":
-            faults.append({"seq": data["seq"], "gateway_time_s": data["gateway_time_s"], **data["fault"],
-                           "femur_deg": data.get("femur_deg"), "tibia_deg": data.get("tibia_deg")})
-        elif topic == "job":
-            last_job = data
+        faults.append({"seq": data["seq"], "gateway_time_s": data["gateway_time_s"], **data["fault"],
+                       "femur_deg": data.get("femur_deg"), "tibia_deg": data.get("tibia_deg")})
+    last_job = db.scalar(select(RunRecord.payload).where(
+        RunRecord.run_id == run_id, RunRecord.topic == "job", RunRecord.seq <= upto)
+        .order_by(RunRecord.seq.desc()).limit(1))
     links = {name: link.figures() for name, link in tally.links.items()}
     return {
         "repetitions": max(link["repetitions"] for link in links.values()),
         "links": links,
         "faults": faults,
         "duration_s": _duration_s(db, run_id, upto),
-        "executed_s": last_job["elapsed_s"] if last_job else 0.0,
-        "records": {"count": count, "first_seq": first, "last_seq": last, "holes": _holes(db, run_id, count, first, last)},
+        "executed_s": json.loads(last_job)["elapsed_s"] if last_job is not None else 0.0,
+        "records": {"count": count, "first_seq": first, "last_seq": last, "holes": list(tally.holes)},
     }
 
 
@@ -269,7 +274,7 @@ class Reports:
         if kept is not None and kept.figures is not None and kept.signature == signature:
             figures = kept.figures
         else:
-            tally = _tally_links(db, run.id, kept.tally if kept is not None else None, count, last)
+            tally = _tally_links(db, run.id, kept.tally if kept is not None else None, count, first, last)
             figures = _from_records(db, run.id, count, first, last, tally)
             ended = run.state in TERMINAL_JOB_STATES
             with self._lock:
