@@ -100,6 +100,10 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("mode", choices=("asyncio", "thread", "timers", "peer"))
     parser.add_argument("--zenoh", action="store_true")
+    parser.add_argument("--zenoh-set", action="append", default=[], metavar="KEY=JSON5",
+                        help="a Zenoh config setting of the publishing session (repeatable), e.g. "
+                             "transport/link/tx/queue/batching/time_limit=0")
+    parser.add_argument("--no-express", action="store_true", help="publish without express (the gateway's way)")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--port", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -128,8 +132,12 @@ def main() -> int:
 
         from rehap_gateway.api.zenoh_config import ZenohSettings, build_config
 
-        session = zenoh.open(build_config(ZenohSettings.for_gateway(listen=[f"tcp/127.0.0.1:{zenoh_port}"])))
-        publisher = session.declare_publisher("rehap/bench/state", express=True,
+        config = build_config(ZenohSettings.for_gateway(listen=[f"tcp/127.0.0.1:{zenoh_port}"]))
+        for setting in args.zenoh_set:
+            key, _, value = setting.partition("=")
+            config.insert_json5(key, value)
+        session = zenoh.open(config)
+        publisher = session.declare_publisher("rehap/bench/state", express=not args.no_express,
                                               congestion_control=zenoh.CongestionControl.DROP)
         put = publisher.put
         time.sleep(2)
