@@ -44,6 +44,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -173,10 +174,12 @@ def run_subscriber(zenoh_port: int, warmup_s: float, duration_s: float, e2e: boo
 
     samples: list[tuple[int, int, int, int]] = []
     measuring = [False]
+    streaming = threading.Event()
 
     def on_state(sample: zenoh.Sample) -> None:
         recv_ns = time.time_ns()
         state = State.model_validate_json(sample.payload.to_bytes())
+        streaming.set()
         if measuring[0]:
             samples.append((recv_ns, state.seq, state.received_unix_ns, state.device_time_us))
 
@@ -185,6 +188,10 @@ def run_subscriber(zenoh_port: int, warmup_s: float, duration_s: float, e2e: boo
     try:
         sub = session.declare_subscriber(DeviceKeys(DEVICE).state, on_state)
         print("ready", flush=True)
+        # The warm-up starts at the first state: a gateway's session opens early in its start
+        # (imports, the recording, the device's identify come after), and its start is no part
+        # of what it costs at 100 Hz.
+        print("streaming" if streaming.wait(30) else "no states in 30 s", flush=True)
         time.sleep(warmup_s)
         measuring[0] = True
         t0 = time.monotonic()
@@ -316,9 +323,9 @@ def _spawn(args: list[str]) -> subprocess.Popen:
     return proc
 
 
-def _wait_ready(proc: subprocess.Popen, what: str) -> None:
+def _wait_ready(proc: subprocess.Popen, what: str, word: str = "ready") -> None:
     line = proc.stdout.readline().strip()
-    if line != "ready":
+    if line != word:
         raise SystemExit(f"{what} did not start (said {line!r})")
 
 
@@ -370,6 +377,7 @@ def run_once(args: argparse.Namespace) -> dict:
                                 + ([] if source_cmd else ["--e2e"]))
             procs.append(subscriber)
             _wait_ready(subscriber, "subscriber")
+            _wait_ready(subscriber, "the state stream", "streaming")
             time.sleep(args.warmup_s)
             load0 = _loadavg()
             cpu0, wall0 = _cpu_s(gateway.pid), time.monotonic()
@@ -421,7 +429,8 @@ def main() -> int:
     parser.add_argument("--source-port", type=int)
     parser.add_argument("--db")
     parser.add_argument("--rate-hz", type=float, default=100.0)
-    parser.add_argument("--warmup-s", type=float, default=2.0)
+    parser.add_argument("--warmup-s", type=float, default=5.0,
+                        help="after the subscriber's first state (default 5)")
     parser.add_argument("--duration-s", type=float, default=20.0)
     parser.add_argument("--runs", type=int, default=1, help="repeat the measurement (a summary follows)")
     parser.add_argument("--real", action="store_true",
