@@ -186,11 +186,12 @@ def test_an_ended_runs_report_is_kept_until_a_record_arrives_and_the_oldest_goes
 @given(records=run_records(), data=st.data())
 def test_a_running_runs_report_asked_as_its_records_arrive_is_its_definition_over_those_stored(db, records, data) -> None:
     """The report read from the kept tally plus what came after it, records arriving in batches,
-    some late (filling a hole at or before what the tally had read)."""
+    in order or not (a late one fills a hole at or before what the tally had read, or comes before
+    the run's first record)."""
     cuts = sorted(data.draw(st.lists(st.integers(0, len(records)), max_size=5)))
     batches = [records[a:b] for a, b in zip([0, *cuts], [*cuts, len(records)])]
-    if len(batches) > 2 and data.draw(st.booleans()):
-        batches[1], batches[2] = batches[2], batches[1]  # the second batch arrives late
+    if data.draw(st.booleans()):  # in any order: late ones fill holes already read, or come before the first
+        batches = data.draw(st.permutations(batches))
     run, reports, stored = _new_run(db), Reports(), []
     for batch in batches:
         _store(db, run.id, batch)
