@@ -15,7 +15,7 @@ from sqlalchemy import insert
 
 from rehap_webapp.db.engine import Database
 from rehap_webapp.db.models import Patient, Routine, RoutineVersion, Run, RunRecord
-from rehap_webapp.report import Reports, _Kept, _LinkTally, _repetitions, _tally_links, telemetry_rows
+from rehap_webapp.report import Reports, _Kept, _LinkTally, _repetitions, _extend_tally, telemetry_rows
 
 
 @pytest.fixture(scope="module")
@@ -236,9 +236,9 @@ def test_an_older_view_of_a_running_run_neither_double_counts_nor_replaces_a_new
     run = _new_run(db)
     _store(db, run.id, _states(0, 101))
     with db.sessions() as session:
-        newer = _tally_links(session, run.id, None, 101, 0, 100)
-        older = _tally_links(session, run.id, newer, 51, 0, 50)  # B: count and last read before A's tally
-        alone = _tally_links(session, run.id, None, 51, 0, 50)
+        newer = _extend_tally(session, run.id, None, 101, 0, 100)
+        older = _extend_tally(session, run.id, newer, 51, 0, 50)  # B: count and last read before A's tally
+        alone = _extend_tally(session, run.id, None, 51, 0, 50)
         assert older.links["femur"].count == alone.links["femur"].count == 51
         assert older.links["femur"].turns == alone.links["femur"].turns
         # The same through Reports: what is kept is newer than what this request sees
@@ -246,7 +246,7 @@ def test_an_older_view_of_a_running_run_neither_double_counts_nor_replaces_a_new
         reports, key = Reports(), (run.id, run.created_s)
         older_view = _new_run(db)
         _store(db, older_view.id, _states(0, 51))
-        ahead = _tally_links(session, run.id, None, 101, 0, 100)
+        ahead = _extend_tally(session, run.id, None, 101, 0, 100)
         reports._kept[(older_view.id, older_view.created_s)] = _Kept((101, 0, 100), None, ahead)
         got = reports.report(session, session.get(Run, older_view.id))
         assert got["links"]["femur"]["repetitions"] == _repetitions([r["femur"]["position_deg"] for r in _states(0, 51)])

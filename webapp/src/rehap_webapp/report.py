@@ -151,7 +151,7 @@ class _Tally:
     holes: list[list[int]]
 
 
-def _tally_links(db: Session, run_id: int, before: _Tally | None, records: int, first: int | None,
+def _extend_tally(db: Session, run_id: int, before: _Tally | None, records: int, first: int | None,
                  last: int | None) -> _Tally:
     """The links and holes over every record up to ``last`` (the run has ``records``, from seq
     ``first``): ``before`` extended by the records after it, or, if one came since at or before its
@@ -217,7 +217,7 @@ def _duration_s(db: Session, run_id: int, upto: int) -> float:
 def _from_records(db: Session, run_id: int, count: int, first: int | None, last: int | None,
                   tally: _Tally) -> dict[str, Any]:
     """Everything in the report that comes from the run's records up to ``last`` (``tally``: its
-    links): records stored after ``last`` while it is computed are in none of it. (A late one at or
+    links and holes): records stored after ``last`` while it is computed are in none of it. (A late one at or
     before ``last`` may be in some parts of this answer only; the count it changes makes the next
     ask compute them all again.)"""
     upto = -1 if last is None else last
@@ -252,7 +252,7 @@ class Reports:
     half a second to compute from nothing (bench/webapp/bench_report.py).
     Records are only ever added (a late one can fill a hole, even after the
     run ended), and seqs are unique within a run. So per run this keeps its
-    links' tally (:func:`_tally_links`: the next ask reads only the records
+    tally of links and holes (:func:`_extend_tally`: the next ask reads only the records
     after it, unless one came before its end) and, once the run has ended,
     the report's figures, given again while the count and first and last
     seq of its records are the same. At most ``size`` runs are kept, the
@@ -274,7 +274,7 @@ class Reports:
         if kept is not None and kept.figures is not None and kept.signature == signature:
             figures = kept.figures
         else:
-            tally = _tally_links(db, run.id, kept.tally if kept is not None else None, count, first, last)
+            tally = _extend_tally(db, run.id, kept.tally if kept is not None else None, count, first, last)
             figures = _from_records(db, run.id, count, first, last, tally)
             ended = run.state in TERMINAL_JOB_STATES
             with self._lock:
