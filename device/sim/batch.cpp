@@ -315,6 +315,8 @@ void apply_safety_overrides(safety::SafetyConfig& c, const std::map<std::string,
     else if (name == "following_time_ms") c.following_time_ms = ms;
     else if (name == "overspeed_factor") c.overspeed_factor = f;
     else if (name == "overspeed_time_ms") c.overspeed_time_ms = ms;
+    else if (name == "overspeed_fast_window_ms") c.overspeed_fast_window_ms = ms;
+    else if (name == "overspeed_window_ms") c.overspeed_window_ms = ms;
     else if (name == "stall_duty") c.stall_duty = f;
     else if (name == "stall_time_ms") c.stall_time_ms = ms;
     else if (name == "stall_rest_time_ms") c.stall_rest_time_ms = ms;

@@ -77,25 +77,7 @@ TEST_F(SupervisorTest, HardEnvelopeTripsBeyondItsMargin) {
   EXPECT_EQ(run(1), FaultCode::kHardEnvelope);
 }
 
-TEST_F(SupervisorTest, OverspeedTripsAfterTwentyMillisecondsNotBefore) {
-  input_.link[0].measured_velocity_deg_s = 1.2f * kVmax + 0.1f;
-  EXPECT_EQ(run(periods_for_ms(20) - 1), FaultCode::kNone);
-  EXPECT_EQ(run(1), FaultCode::kOverspeed);
-}
-
-TEST_F(SupervisorTest, OverspeedAtExactlyTheFactorNeverTrips) {
-  input_.link[1].measured_velocity_deg_s = -1.2f * kVmax;
-  EXPECT_EQ(run(400), FaultCode::kNone);
-}
-
-TEST_F(SupervisorTest, OneSampleBelowRestartsTheOverspeedDebounce) {
-  for (int round = 0; round < 20; ++round) {
-    input_.link[0].measured_velocity_deg_s = 13.0f;
-    ASSERT_EQ(run(periods_for_ms(20) - 1), FaultCode::kNone);
-    input_.link[0].measured_velocity_deg_s = 5.0f;
-    ASSERT_EQ(run(1), FaultCode::kNone);
-  }
-}
+// Overspeed has its own file: test_safety_overspeed.cpp.
 
 TEST_F(SupervisorTest, FollowingErrorAtRestTripsAboveFourDegreesAfterOneHundredMs) {
   input_.link[0].measured_deg = 45.0f - 4.0f;

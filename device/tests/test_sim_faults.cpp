@@ -136,10 +136,12 @@ TEST(SimFaults, ReversedMotorIsARunawayWithinItsWindow) {
   EXPECT_LE(l, 0.100 + 0.020 + 0.060);
 }
 
-// A driver stuck at full duty: the link speeds up past 1.2 x v_max; the
-// overspeed monitor trips once its speed estimate has been above that for
-// 20 ms (the estimate trails the true speed by up to its 20 ms window).
-TEST(SimFaults, RunawayDriverTripsOverspeedWithin20msOfCrossing) {
+// A driver stuck at full duty: the link speeds up past 1.2 x v_max (to
+// 20 deg/s on this plant); the overspeed monitor trips once the counts have
+// proven that for 20 ms. A proof needs one count more than 12 deg/s gives
+// over the 20 ms window (or a little more over the 50 ms one), which this
+// link reaches about 30 ms after crossing 12 deg/s.
+TEST(SimFaults, RunawayDriverTripsOverspeedWithin50msOfCrossing) {
   const std::string csv = temp_csv("sim_overspeed.csv");
   const json r = run(lift({{{"type", "bridge_stuck"}, {"link", "a"}, {"at_s", 3.0}, {"duty", 1.0}}}), csv);
   const double t = first_fault_time(r, "overspeed");
@@ -155,7 +157,7 @@ TEST(SimFaults, RunawayDriverTripsOverspeedWithin20msOfCrossing) {
   std::printf("[ latency  ] overspeed            %.1f ms after the true speed crossed 12 deg/s\n",
               (t - crossed) * 1e3);
   EXPECT_GE(t - crossed, 0.020 - kHostStep - kPd);
-  EXPECT_LE(t - crossed, 0.020 + 0.020 + kPd + kHostStep);
+  EXPECT_LE(t - crossed, 0.020 + 0.030 + kPd + kHostStep);
 }
 
 // The supply sags 12 -> 8 V during a fast lift (40 deg in 4.5 s, 23 deg/s

@@ -66,7 +66,8 @@ def test_sign_in_is_refused_with_a_wrong_password_then_works(browser, console) -
     page.wait_for_selector(".form-error:has-text('wrong user name or password')")
     screenshot(page, "signin-desktop")
     sign_in(page, console)
-    assert page.url.endswith("#/editor") and page.is_visible("#estop")
+    page.wait_for_selector("#estop", state="visible")  # the top bar comes first; wait, do not peek
+    assert page.url.endswith("#/editor")
     page.context.close()
 
 

@@ -23,6 +23,24 @@ int64_t jump_bound(float threshold_counts) {
   return static_cast<int32_t>(threshold_counts);  // float -> int64 would link libgcc's double code
 }
 
+// Counts per microsecond in 8.24 fixed point, rounded up (the proof of an
+// overspeed may only get stricter), saturated; a NaN proves nothing ever.
+uint32_t overspeed_q24(float counts_per_us) {
+  if (is_nan(counts_per_us)) return UINT32_MAX;
+  const float q = counts_per_us * 16777216.0f;
+  if (!less(q, 4294967040.0f)) return UINT32_MAX;  // the largest float below 2^32
+  if (!greater(q, 0.0f)) return 0;
+  return static_cast<uint32_t>(q) + 1u;
+}
+
+// A count step as a float, through int32 (int64 -> float would link
+// libgcc's double code); a wilder step than that is an encoder jump anyway.
+float step_as_float(int64_t step) {
+  if (step > INT32_MAX) step = INT32_MAX;
+  if (step < -INT32_MAX) step = -INT32_MAX;
+  return static_cast<float>(static_cast<int32_t>(step));
+}
+
 // Microseconds to whole milliseconds, as the thresholds are stated.
 uint32_t elapsed_ms(uint32_t now_us, uint32_t since_us) { return (now_us - since_us) / 1000u; }
 
@@ -32,6 +50,7 @@ bool SafetyConfig::valid() const {
   return is_finite(hard_envelope_margin_deg) && hard_envelope_margin_deg >= 0.0f &&
          is_finite(soft_limit_margin_deg) && soft_limit_margin_deg >= 0.0f &&
          is_finite(overspeed_factor) && overspeed_factor >= 1.0f && overspeed_time_ms > 0 &&
+         overspeed_fast_window_ms > 0 && overspeed_window_ms >= overspeed_fast_window_ms &&
          positive(following_min_deg) && following_min_deg > kResistanceLagMaxDeg &&
          positive(following_deg_at_vmax) &&
          following_time_ms > 0 && positive(stall_duty) && stall_duty <= 1.0f &&
@@ -70,14 +89,77 @@ void Supervisor::configure(const SafetyConfig& config, const LinkLimits soft[hal
     const float by_speed = config.encoder_jump_speed_deg_s * pd_period_s * abs_f(counts_per_deg[i]);
     jump_threshold_counts_[i] = max_f(static_cast<float>(config.encoder_jump_counts), by_speed);
     jump_bound_counts_[i] = jump_bound(jump_threshold_counts_[i]);
-    overspeed_deg_s_[i] = config.overspeed_factor * soft[i].max_speed_deg_s;
+    overspeed_q24_[i] = overspeed_q24(config.overspeed_factor * soft[i].max_speed_deg_s *
+                                      abs_f(counts_per_deg[i]) * 1.0e-6f);
     monitors_[i].have_count = false;
   }
   stall_reference_counts_ = static_cast<float>(config.stall_counts + 1);
   restart_motion_monitors();
 }
 
+void Supervisor::CountHistory::push(const SupervisorInput& input, uint32_t fast_window_us,
+                                    uint32_t window_us) {
+  if (filled == 0) {
+    fast_start = start = head;
+  } else if (filled == kOverspeedSamples) {
+    // The oldest sample is about to be overwritten.
+    if (start == head) start = (start + 1) % kOverspeedSamples;
+    if (fast_start == head) fast_start = (fast_start + 1) % kOverspeedSamples;
+  }
+  time_us[head] = input.now_us;
+  for (uint8_t i = 0; i < hal::kLinkCount; ++i) count[head][i] = input.link[i].count;
+  head = (head + 1) % kOverspeedSamples;
+  if (filled < kOverspeedSamples) ++filled;
+  advance(start, window_us);
+  advance(fast_start, fast_window_us);
+}
+
+// Times only grow, so a window's first sample only moves forward; it stays
+// at least one sample behind the newest.
+void Supervisor::CountHistory::advance(uint32_t& first, uint32_t window_us) const {
+  const uint32_t last = newest();
+  while (first != last && (first + 1) % kOverspeedSamples != last &&
+         time_us[last] - time_us[first] > window_us) {
+    first = (first + 1) % kOverspeedSamples;
+  }
+}
+
+// The link's true travel over a span is more than |step| - 1 counts (each
+// count is an interval of angle), so (|step| - 1) >= overspeed counts per
+// us x span proves its mean speed over the span above the threshold. In
+// integers: 8.24 fixed point, one UMULL. The step is taken modulo 2^32 (a
+// step the encoder-jump check lets through is far smaller). A step of 0 or
+// 1 proves nothing (a link resting on an edge toggles by 1).
+bool Supervisor::proven_since(uint8_t i, uint32_t first) const {
+  const uint32_t last = history_.newest();
+  const uint32_t d = static_cast<uint32_t>(history_.count[last][i]) -
+                     static_cast<uint32_t>(history_.count[first][i]);
+  const uint32_t step = (d & 0x80000000u) != 0u ? 0u - d : d;
+  if (step < 2u) return false;
+  const uint32_t span_us = history_.time_us[last] - history_.time_us[first];
+  return static_cast<uint64_t>(step - 1u) << 24 >=
+         static_cast<uint64_t>(overspeed_q24_[i]) * span_us;
+}
+
+// The long window resolves the margin (a count is small against it), the
+// fast one proves a runaway early. Returns the start of the window that
+// proves it, or the newest sample when neither does.
+uint32_t Supervisor::proven_overspeed(uint8_t i) const {
+  if (proven_since(i, history_.start)) return history_.start;
+  if (proven_since(i, history_.fast_start)) return history_.fast_start;
+  return history_.newest();
+}
+
+float Supervisor::mean_speed_deg_s(uint8_t i, uint32_t first) const {
+  const uint32_t last = history_.newest();
+  const uint32_t span_us = history_.time_us[last] - history_.time_us[first];
+  if (span_us == 0 || !greater(abs_f(counts_per_deg_[i]), 0.0f)) return 0.0f;
+  const int64_t step = count_step(history_.count[last][i], history_.count[first][i]);
+  return step_as_float(step) / (counts_per_deg_[i] * static_cast<float>(span_us) * 1.0e-6f);
+}
+
 void Supervisor::restart_motion_monitors() {
+  history_.filled = 0;
   for (LinkMonitors& m : monitors_) {
     m.overspeed.active = false;
     m.following.active = false;
@@ -173,10 +255,13 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
     return r;
   }
 
-  // speed > overspeed_factor x v_max
-  if (m.overspeed.update(greater(speed, overspeed_deg_s_[i]), now) >= config_.overspeed_time_ms) {
+  // The counts prove the mean speed over the last 20 ms or the last 50 ms
+  // above overspeed_factor x v_max. Not the 20 ms speed estimate: at 11.1
+  // counts/deg its steps of 4.5 deg/s exceed the 20 % margin of 10 deg/s.
+  const uint32_t proof = proven_overspeed(i);
+  if (m.overspeed.update(proof != history_.newest(), now) >= config_.overspeed_time_ms) {
     r.code = FaultCode::kOverspeed;
-    r.value = s.measured_velocity_deg_s;
+    r.value = mean_speed_deg_s(i, proof);
     return r;
   }
 
@@ -231,7 +316,12 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
 }
 
 const FaultRecord& Supervisor::check(const SupervisorInput& input) {
-  if (!input.motors_enabled) restart_motion_monitors();
+  if (input.motors_enabled) {
+    history_.push(input, config_.overspeed_fast_window_ms * 1000u,
+                  config_.overspeed_window_ms * 1000u);
+  } else {
+    restart_motion_monitors();
+  }
   for (uint8_t i = 0; i < hal::kLinkCount; ++i) {
     const FaultRecord r = check_link(i, input.link[i], input);
     if (r.code != FaultCode::kNone) latch(r.code, r.link, r.value, r.time_us);

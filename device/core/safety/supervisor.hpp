@@ -35,9 +35,16 @@ struct SafetyConfig {
   // Position limits: measured angle beyond limit + margin trips at once.
   float hard_envelope_margin_deg = 1.0f;
   float soft_limit_margin_deg = 2.0f;
-  // Overspeed: |v| > factor x the link's speed limit for the time.
+  // Overspeed: the encoder counts prove the link's mean speed above factor x
+  // its speed limit over the last overspeed_fast_window_ms or the last
+  // overspeed_window_ms, on every sample for the time. Proof, not estimate:
+  // a count step of n says the link travelled more than n - 1 counts. The
+  // fast window catches a runaway early, the long one resolves the margin
+  // (at 11.1 counts/deg one count over 50 ms is 1.8 deg/s).
   float overspeed_factor = 1.2f;
   uint32_t overspeed_time_ms = 20;
+  uint32_t overspeed_fast_window_ms = 20;
+  uint32_t overspeed_window_ms = 50;
   // Following error: |ref - measured| > max(min, at_vmax x |v_cmd| / v_max).
   float following_min_deg = 4.0f;
   float following_deg_at_vmax = 8.0f;
@@ -93,6 +100,11 @@ struct SupervisorInput {
 
 class Supervisor {
  public:
+  // Count samples the overspeed windows can span: 77.5 ms of 2.5 ms periods.
+  // A longer window (or a shorter period) uses the oldest sample kept, a
+  // shorter span: the proof still holds, with a coarser resolution.
+  static constexpr uint32_t kOverspeedSamples = 32;
+
   Supervisor();
 
   // Thresholds, the run's soft limits (angles and speed limit per link), the
@@ -163,7 +175,29 @@ class Supervisor {
     int32_t last_count = 0;
   };
 
+  // Recent (time, count) samples of both links while the motors are on,
+  // newest at head - 1: the overspeed monitor's window.
+  struct CountHistory {
+    uint32_t time_us[kOverspeedSamples] = {};
+    int32_t count[kOverspeedSamples][hal::kLinkCount] = {};
+    uint32_t head = 0;
+    uint32_t filled = 0;
+    // The oldest kept sample no more than each window before the newest (or
+    // the one before the newest; the newest itself while it is alone).
+    uint32_t start = 0;
+    uint32_t fast_start = 0;
+    void push(const SupervisorInput& input, uint32_t fast_window_us, uint32_t window_us);
+    void advance(uint32_t& first, uint32_t window_us) const;
+    uint32_t newest() const { return (head + kOverspeedSamples - 1) % kOverspeedSamples; }
+  };
+
   FaultRecord check_link(uint8_t index, const LinkSample& s, const SupervisorInput& input);
+  // Whether the counts from history_ sample `first` to the newest prove the
+  // link's mean speed above overspeed_factor x v_max; the window start that
+  // proves it (newest(): none); and the measured mean speed from a sample.
+  bool proven_since(uint8_t index, uint32_t first) const;
+  uint32_t proven_overspeed(uint8_t index) const;
+  float mean_speed_deg_s(uint8_t index, uint32_t first) const;
   void restart_motion_monitors();
   void latch(FaultCode code, uint8_t link, float value, uint32_t now_us);
 
@@ -174,11 +208,13 @@ class Supervisor {
   float jump_threshold_counts_[hal::kLinkCount];
   // Formed once at configure(), not per period: a count step at or below
   // jump_bound_counts_ is no jump (the float compare is made only above),
-  // overspeed_factor x v_max, and stall_counts + 1 as a float.
+  // overspeed_factor x v_max in counts per microsecond (8.24 fixed point),
+  // and stall_counts + 1 as a float.
   int64_t jump_bound_counts_[hal::kLinkCount];
-  float overspeed_deg_s_[hal::kLinkCount];
+  uint32_t overspeed_q24_[hal::kLinkCount];
   float stall_reference_counts_ = 0.0f;
   LinkMonitors monitors_[hal::kLinkCount];
+  CountHistory history_;
   FaultRecord fault_;
   uint32_t last_host_us_ = 0;
   bool position_valid_ = true;

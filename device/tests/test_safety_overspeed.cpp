@@ -1,0 +1,199 @@
+// The overspeed monitor: it trips when the encoder counts prove a link's mean
+// speed over the last 20 or 50 ms above 1.2 x its speed limit for 20 ms, never on
+// a link that keeps to that speed however coarsely it is measured, and
+// always once the true speed is above it by two counts per window.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+#include "safety/supervisor.hpp"
+
+namespace rehap::safety {
+namespace {
+
+constexpr uint32_t kPeriodUs = 2500;  // PD period
+constexpr float kPeriodS = kPeriodUs * 1e-6f;
+constexpr float kSimCountsPerDeg = 1.0f / 0.09f;  // the simulated machine's encoders
+
+// One link moved by a true angle; the other rests. Counts are the true angle
+// rounded to the encoder's resolution, as the host port's decoder gives them.
+class Overspeed : public ::testing::Test {
+ protected:
+  void configure(float v_max, float counts_per_deg, SafetyConfig config = SafetyConfig{}) {
+    cpd_ = counts_per_deg;
+    const LinkLimits soft[2] = {LinkLimits{-5.0f, 115.0f, v_max}, LinkLimits{-10.0f, 135.0f, v_max}};
+    const float cpd[2] = {counts_per_deg, counts_per_deg};
+    sup_ = Supervisor();  // a latched fault survives configure()
+    sup_.configure(config, soft, cpd, kPeriodS);
+    input_ = SupervisorInput{};
+    input_.motors_enabled = true;
+    history_.clear();
+    estimate_peak_ = 0.0f;
+    angle_ = 55.0;  // 54 deg of room either way inside the femur's envelope
+    set_angle(0, angle_);
+    set_angle(1, 45.0f);
+  }
+  void set_angle(int link, double deg) {
+    LinkSample& s = input_.link[link];
+    s.measured_deg = static_cast<float>(std::round(deg * cpd_) / cpd_);
+    s.reference_deg = s.measured_deg;
+    s.count = static_cast<int32_t>(std::lround(deg * cpd_));
+  }
+  // One PD period: the femur's true angle moves by `step_deg`. Its measured
+  // speed is the device's own estimate, the angle difference over 20 ms, so
+  // a supervisor that judged by it would be caught out by these tests.
+  FaultCode period(double step_deg) {
+    angle_ += step_deg;
+    set_angle(0, angle_);
+    history_.push_back(input_.link[0].measured_deg);
+    const size_t back = std::min<size_t>(history_.size() - 1, 8);
+    input_.link[0].measured_velocity_deg_s =
+        back == 0 ? 0.0f
+                  : (history_.back() - history_[history_.size() - 1 - back]) / (back * kPeriodS);
+    estimate_peak_ = std::max(estimate_peak_, std::abs(input_.link[0].measured_velocity_deg_s));
+    input_.now_us += kPeriodUs;
+    sup_.host_contact(input_.now_us);
+    return sup_.check(input_).code;
+  }
+  // `periods` PD periods at a steady true speed; the code after the last one,
+  // and in `tripped_after` how many periods it took (or -1).
+  FaultCode steady(double speed_deg_s, int periods, int* tripped_after = nullptr) {
+    if (tripped_after) *tripped_after = -1;
+    FaultCode code = FaultCode::kNone;
+    for (int i = 0; i < periods && code == FaultCode::kNone; ++i) {
+      code = period(speed_deg_s * kPeriodS);
+      if (code != FaultCode::kNone && tripped_after) *tripped_after = i + 1;
+    }
+    return code;
+  }
+
+  Supervisor sup_;
+  SupervisorInput input_;
+  double angle_ = 45.0;
+  float cpd_ = 10.0f;
+  std::vector<float> history_;
+  float estimate_peak_ = 0.0f;
+};
+
+TEST_F(Overspeed, TripsTwentyMillisecondsAfterTheCountsProveItNotBefore) {
+  configure(10.0f, 10.0f);
+  ASSERT_EQ(steady(0.0, 40), FaultCode::kNone);  // a full window at rest
+  // 3 counts a period (120 deg/s, under the encoder-jump bound). Over the
+  // fast window, 20 ms, 12 deg/s is 2.4 counts: the second moving sample
+  // (6 counts, more than 5 travelled) is the first to prove it and starts
+  // the debounce.
+  ASSERT_EQ(steady(120.0, 1), FaultCode::kNone);
+  const int debounce = static_cast<int>(20000 / kPeriodUs);
+  ASSERT_EQ(steady(120.0, debounce), FaultCode::kNone);
+  EXPECT_EQ(steady(120.0, 1), FaultCode::kOverspeed);
+  EXPECT_EQ(sup_.fault().link, 0u);
+  EXPECT_NEAR(sup_.fault().value, 120.0f * (1 + debounce + 1) / 20.0f, 0.01f)
+      << "the value is the mean measured speed over the 50 ms window, which proves it too (10 "
+         "moving periods of 20)";
+}
+
+// Up to 1.2 x v_max exactly, at any speed limit, either direction, from any
+// phase of the encoder's counts: never. The 20 ms estimate meanwhile reads
+// one count (0.09 deg / 20 ms = 4.5 deg/s) above the true speed at times,
+// more than the 20 % margin of a limit under 22 deg/s.
+TEST_F(Overspeed, NeverTripsAtOrBelowTheFactorWhateverTheCountsPhase) {
+  int cases = 0;
+  float worst_estimate_over = 0.0f;
+  for (float v_max : {1.0f, 2.5f, 5.0f, 10.0f, 17.0f, 30.0f}) {
+    for (float fraction : {0.25f, 0.5f, 0.9f, 1.0f, 1.1f, 1.2f}) {
+      for (double phase : {0.0, 0.013, 0.031, 0.05, 0.077}) {
+        for (double sign : {1.0, -1.0}) {
+          configure(v_max, kSimCountsPerDeg);
+          angle_ += phase;
+          const double v = sign * fraction * v_max;
+          ASSERT_EQ(steady(v, 600), FaultCode::kNone)
+              << "v_max " << v_max << " true speed " << v << " phase " << phase;
+          worst_estimate_over = std::max(worst_estimate_over, estimate_peak_ - 1.2f * v_max);
+          ++cases;
+        }
+      }
+    }
+  }
+  EXPECT_EQ(cases, 360);
+  EXPECT_GT(worst_estimate_over, 2.0f) << "the 20 ms estimate does cross 1.2 x v_max here";
+}
+
+// A link that lurches (stick-slip, a back-off catching up with its
+// reference) but keeps to v_max on the mean: several counts at once, then
+// none. Seen on the simulated machine: a femur backing off at 10 deg/s read
+// 13.5 deg/s by the 20 ms estimate for 20 ms.
+TEST_F(Overspeed, LurchingAtTheLimitOnTheMeanNeverTrips) {
+  const double count = 1.0 / kSimCountsPerDeg;
+  float estimate_peak = 0.0f;
+  for (int burst = 1; burst <= 3; ++burst) {
+    configure(10.0f, kSimCountsPerDeg);
+    // `burst` counts in one period, then rest for as long as the mean of
+    // 10 deg/s allows.
+    const int rest = static_cast<int>(std::ceil(burst * count / (10.0 * kPeriodS))) - 1;
+    for (int cycle = 0; cycle < 100; ++cycle) {
+      ASSERT_EQ(period(burst * count), FaultCode::kNone) << burst << " counts at once";
+      for (int i = 0; i < rest; ++i) ASSERT_EQ(period(0.0), FaultCode::kNone);
+    }
+    estimate_peak = std::max(estimate_peak, estimate_peak_);
+  }
+  EXPECT_GT(estimate_peak, 12.0f);
+}
+
+// Above 1.2 x v_max by two counts per window, from any phase: within the
+// window, the debounce and a period.
+TEST_F(Overspeed, AlwaysTripsAboveTheFactorByTwoCountsAWindow) {
+  for (float v_max : {2.5f, 10.0f, 30.0f}) {
+    for (double phase : {0.0, 0.02, 0.045, 0.07}) {
+      configure(v_max, kSimCountsPerDeg);
+      ASSERT_EQ(steady(0.0, 40), FaultCode::kNone);
+      angle_ += phase;
+      const double v = 1.2 * v_max + 2.0 / (kSimCountsPerDeg * 0.050) + 0.05;
+      int after = -1;
+      EXPECT_EQ(steady(v, 400, &after), FaultCode::kOverspeed) << "v_max " << v_max << " phase " << phase;
+      EXPECT_LE(after * kPeriodUs, 50000u + 20000u + kPeriodUs) << "v_max " << v_max << " phase " << phase;
+    }
+  }
+}
+
+// The condition must hold on every sample for the 20 ms: a jerk that proves
+// the speed for a few samples at a time never trips, though with a shorter
+// debounce the same jerk does.
+TEST_F(Overspeed, TheDebounceRestartsWhenOneSampleProvesNothing) {
+  const auto jerks = [this]() {
+    FaultCode code = FaultCode::kNone;
+    if ((code = steady(0.0, 40)) != FaultCode::kNone) return code;
+    for (int cycle = 0; cycle < 50 && code == FaultCode::kNone; ++cycle) {
+      // 4 counts out in 2 periods, a period there, back in 2: proven by the
+      // 20 ms window (3 counts travelled; 12 deg/s is 2.4) on the two
+      // samples at the far end, and again as they leave that window; never
+      // by the 50 ms one (12 deg/s is 6 counts)
+      for (int i = 0; i < 2 && code == FaultCode::kNone; ++i) code = period(0.2);
+      if (code == FaultCode::kNone) code = period(0.0);
+      for (int i = 0; i < 2 && code == FaultCode::kNone; ++i) code = period(-0.2);
+      for (int i = 0; i < 30 && code == FaultCode::kNone; ++i) code = period(0.0);
+    }
+    return code;
+  };
+  configure(10.0f, 10.0f);
+  EXPECT_EQ(jerks(), FaultCode::kNone);
+  SafetyConfig hair_trigger;
+  hair_trigger.overspeed_time_ms = 1;  // two samples in a row
+  configure(10.0f, 10.0f, hair_trigger);
+  EXPECT_EQ(jerks(), FaultCode::kOverspeed);
+}
+
+// Motors off and on again: the window starts afresh, so motion made while
+// they were off (the leg moved by hand; the worm holds it otherwise) is
+// never counted against the next move.
+TEST_F(Overspeed, MotorsOffRestartTheWindow) {
+  configure(10.0f, 10.0f);
+  ASSERT_EQ(steady(0.0, 40), FaultCode::kNone);
+  input_.motors_enabled = false;
+  for (int i = 0; i < 10; ++i) ASSERT_EQ(period(0.25), FaultCode::kNone);  // 2.5 deg by hand
+  input_.motors_enabled = true;
+  EXPECT_EQ(steady(5.0, 400), FaultCode::kNone);
+}
+
+}  // namespace
+}  // namespace rehap::safety
