@@ -28,6 +28,7 @@ class Overspeed : public ::testing::Test {
     sup_.configure(config, soft, cpd, kPeriodS);
     input_ = SupervisorInput{};
     input_.motors_enabled = true;
+    release_us_ = 0;
     history_.clear();
     estimate_peak_ = 0.0f;
     angle_ = 55.0;  // 54 deg of room either way inside the femur's envelope
@@ -40,11 +41,23 @@ class Overspeed : public ::testing::Test {
     s.reference_deg = s.measured_deg;
     s.count = static_cast<int32_t>(std::lround(deg * cpd_));
   }
-  // One PD period: the femur's true angle moves by `step_deg`. Its measured
-  // speed is the device's own estimate, the angle difference over 20 ms, so
-  // a supervisor that judged by it would be caught out by these tests.
+  // The next sample's time: the PD task's release, every 2.5 ms, plus up to
+  // lateness_us_ (pseudo-random, repeatable).
+  uint32_t next_time_us() {
+    release_us_ += kPeriodUs;
+    lcg_ = lcg_ * 1664525u + 1013904223u;
+    return release_us_ + (lateness_us_ == 0 ? 0u : (lcg_ >> 8) % (lateness_us_ + 1));
+  }
+  // One PD period: the femur's true angle moves by `step_deg`.
   FaultCode period(double step_deg) {
+    const uint32_t now = next_time_us();
     angle_ += step_deg;
+    return sample(now);
+  }
+  // The femur at angle_ at `now_us`. Its measured speed is the device's own
+  // estimate, the angle difference over 20 ms, so a supervisor that judged
+  // by it would be caught out by these tests.
+  FaultCode sample(uint32_t now_us) {
     set_angle(0, angle_);
     history_.push_back(input_.link[0].measured_deg);
     const size_t back = std::min<size_t>(history_.size() - 1, 8);
@@ -52,7 +65,7 @@ class Overspeed : public ::testing::Test {
         back == 0 ? 0.0f
                   : (history_.back() - history_[history_.size() - 1 - back]) / (back * kPeriodS);
     estimate_peak_ = std::max(estimate_peak_, std::abs(input_.link[0].measured_velocity_deg_s));
-    input_.now_us += kPeriodUs;
+    input_.now_us = now_us;
     sup_.host_contact(input_.now_us);
     return sup_.check(input_).code;
   }
@@ -62,7 +75,9 @@ class Overspeed : public ::testing::Test {
     if (tripped_after) *tripped_after = -1;
     FaultCode code = FaultCode::kNone;
     for (int i = 0; i < periods && code == FaultCode::kNone; ++i) {
-      code = period(speed_deg_s * kPeriodS);
+      const uint32_t now = next_time_us();
+      angle_ += speed_deg_s * (now - input_.now_us) * 1e-6;
+      code = sample(now);
       if (code != FaultCode::kNone && tripped_after) *tripped_after = i + 1;
     }
     return code;
@@ -70,6 +85,9 @@ class Overspeed : public ::testing::Test {
 
   Supervisor sup_;
   SupervisorInput input_;
+  uint32_t release_us_ = 0;
+  uint32_t lateness_us_ = 0;
+  uint32_t lcg_ = 12345u;
   double angle_ = 45.0;
   float cpd_ = 10.0f;
   std::vector<float> history_;
@@ -104,18 +122,25 @@ TEST_F(Overspeed, NeverTripsAtOrBelowTheFactorWhateverTheCountsPhase) {
     for (float fraction : {0.25f, 0.5f, 0.9f, 1.0f, 1.1f, 1.2f}) {
       for (double phase : {0.0, 0.013, 0.031, 0.05, 0.077}) {
         for (double sign : {1.0, -1.0}) {
-          configure(v_max, kSimCountsPerDeg);
-          angle_ += phase;
-          const double v = sign * fraction * v_max;
-          ASSERT_EQ(steady(v, 600), FaultCode::kNone)
-              << "v_max " << v_max << " true speed " << v << " phase " << phase;
-          worst_estimate_over = std::max(worst_estimate_over, estimate_peak_ - 1.2f * v_max);
-          ++cases;
+          for (float cpd : {kSimCountsPerDeg, -kSimCountsPerDeg}) {  // either way round
+            for (uint32_t late : {0u, 300u}) {
+              configure(v_max, cpd);
+              lateness_us_ = late;
+              angle_ += phase;
+              const double v = sign * fraction * v_max;
+              ASSERT_EQ(steady(v, 600), FaultCode::kNone)
+                  << "v_max " << v_max << " true speed " << v << " phase " << phase << " cpd " << cpd
+                  << " lateness " << late;
+              worst_estimate_over = std::max(worst_estimate_over, estimate_peak_ - 1.2f * v_max);
+              ++cases;
+            }
+          }
         }
       }
     }
   }
-  EXPECT_EQ(cases, 360);
+  lateness_us_ = 0;
+  EXPECT_EQ(cases, 1440);
   EXPECT_GT(worst_estimate_over, 2.0f) << "the 20 ms estimate does cross 1.2 x v_max here";
 }
 
@@ -140,19 +165,71 @@ TEST_F(Overspeed, LurchingAtTheLimitOnTheMeanNeverTrips) {
   EXPECT_GT(estimate_peak, 12.0f);
 }
 
-// Above 1.2 x v_max by two counts per window, from any phase: within the
-// window, the debounce and a period.
+// Above 1.2 x v_max by two counts per window, from any phase, either way,
+// with the encoder either way round, with PD periods up to 300 us late:
+// within the window, the debounce and three periods (with lateness a
+// window may start a period further back, and 20 whole milliseconds may
+// take a ninth sample) and the lateness.
 TEST_F(Overspeed, AlwaysTripsAboveTheFactorByTwoCountsAWindow) {
+  int cases = 0;
   for (float v_max : {2.5f, 10.0f, 30.0f}) {
     for (double phase : {0.0, 0.02, 0.045, 0.07}) {
-      configure(v_max, kSimCountsPerDeg);
-      ASSERT_EQ(steady(0.0, 40), FaultCode::kNone);
-      angle_ += phase;
-      const double v = 1.2 * v_max + 2.0 / (kSimCountsPerDeg * 0.050) + 0.05;
-      int after = -1;
-      EXPECT_EQ(steady(v, 400, &after), FaultCode::kOverspeed) << "v_max " << v_max << " phase " << phase;
-      EXPECT_LE(after * kPeriodUs, 50000u + 20000u + kPeriodUs) << "v_max " << v_max << " phase " << phase;
+      for (double sign : {1.0, -1.0}) {
+        for (float cpd : {kSimCountsPerDeg, -kSimCountsPerDeg}) {
+          for (uint32_t late : {0u, 300u}) {
+            configure(v_max, cpd);
+            lateness_us_ = late;
+            ASSERT_EQ(steady(0.0, 40), FaultCode::kNone);
+            angle_ += phase;
+            const double v = sign * (1.2 * v_max + 2.0 / (kSimCountsPerDeg * 0.050) + 0.05);
+            int after = -1;
+            const char* how = sign > 0 ? "+" : "-";
+            EXPECT_EQ(steady(v, 400, &after), FaultCode::kOverspeed)
+                << "v_max " << v_max << " phase " << phase << " sign " << how << " cpd " << cpd << " late " << late;
+            EXPECT_LE(after * kPeriodUs, 50000u + 20000u + 3 * kPeriodUs + late)
+                << "v_max " << v_max << " phase " << phase << " sign " << how << " cpd " << cpd << " late " << late;
+            ++cases;
+          }
+        }
+      }
     }
+  }
+  lateness_us_ = 0;
+  EXPECT_EQ(cases, 96);
+}
+
+// A window longer than the ring holds (100 ms of a 77.5 ms ring): the
+// oldest sample kept is used, all the time. 14 deg/s against 10 deg/s:
+// 20 ms prove it only now and then (3 or 4 counts; 4 needed), so do 50 ms
+// (7 or 8; 8 needed), the ring's 77.5 ms always (12 or 13; 12 needed).
+TEST_F(Overspeed, AWindowLongerThanTheRingUsesTheWholeRing) {
+  SafetyConfig longer;
+  longer.overspeed_window_ms = 100;
+  configure(10.0f, kSimCountsPerDeg, longer);
+  ASSERT_EQ(steady(0.0, 40), FaultCode::kNone);
+  int after = -1;
+  EXPECT_EQ(steady(14.0, 400, &after), FaultCode::kOverspeed);
+  EXPECT_LE(after * kPeriodUs, 77500u + 20000u + 2 * kPeriodUs);
+  configure(10.0f, kSimCountsPerDeg);  // the default 50 ms
+  ASSERT_EQ(steady(0.0, 40), FaultCode::kNone);
+  EXPECT_EQ(steady(14.0, 400), FaultCode::kNone);
+}
+
+// configure() and clear() start the window afresh, as motors off does: a
+// move made before them is not counted after.
+TEST_F(Overspeed, ConfigureAndClearRestartTheWindow) {
+  const LinkLimits soft[2] = {LinkLimits{-5.0f, 115.0f, 10.0f}, LinkLimits{-10.0f, 135.0f, 10.0f}};
+  const float cpd[2] = {10.0f, 10.0f};
+  for (bool by_clear : {false, true}) {
+    configure(10.0f, 10.0f);
+    ASSERT_EQ(steady(0.0, 40), FaultCode::kNone);
+    ASSERT_EQ(steady(120.0, 4), FaultCode::kNone);  // proven from the second sample on
+    if (by_clear) {
+      ASSERT_TRUE(sup_.clear(input_));
+    } else {
+      sup_.configure(SafetyConfig{}, soft, cpd, kPeriodS);
+    }
+    EXPECT_EQ(steady(0.0, 40), FaultCode::kNone) << (by_clear ? "clear" : "configure");
   }
 }
 

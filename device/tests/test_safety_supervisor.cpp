@@ -315,6 +315,12 @@ TEST_F(SupervisorTest, DefaultsAreValidAndBrokenThresholdsAreNot) {
   c = SafetyConfig{};
   c.following_min_deg = std::nanf("");
   EXPECT_FALSE(c.valid());
+  c = SafetyConfig{};
+  c.overspeed_fast_window_ms = 0;
+  EXPECT_FALSE(c.valid());
+  c = SafetyConfig{};
+  c.overspeed_window_ms = c.overspeed_fast_window_ms - 1;  // the long window shorter than the fast one
+  EXPECT_FALSE(c.valid());
 }
 
 }  // namespace

@@ -23,14 +23,18 @@ int64_t jump_bound(float threshold_counts) {
   return static_cast<int32_t>(threshold_counts);  // float -> int64 would link libgcc's double code
 }
 
-// Counts per microsecond in 8.24 fixed point, rounded up (the proof of an
-// overspeed may only get stricter), saturated; a NaN proves nothing ever.
+// Counts per microsecond in 8.24 fixed point, two units over the float's
+// floor: the float products that made it may have rounded down by a few
+// ulp, less than a unit below 2^22, so the proof only gets stricter. At or
+// above 256 counts/us (no encoder comes near) it saturates; NaN: likewise
+// (the configuration is validated before it gets here).
 uint32_t overspeed_q24(float counts_per_us) {
   if (is_nan(counts_per_us)) return UINT32_MAX;
   const float q = counts_per_us * 16777216.0f;
   if (!less(q, 4294967040.0f)) return UINT32_MAX;  // the largest float below 2^32
   if (!greater(q, 0.0f)) return 0;
-  return static_cast<uint32_t>(q) + 1u;
+  const uint32_t floor = static_cast<uint32_t>(q);
+  return floor > UINT32_MAX - 2u ? UINT32_MAX : floor + 2u;
 }
 
 // A count step as a float, through int32 (int64 -> float would link
@@ -114,13 +118,16 @@ void Supervisor::CountHistory::push(const SupervisorInput& input, uint32_t fast_
   advance(fast_start, fast_window_us);
 }
 
-// Times only grow, so a window's first sample only moves forward; it stays
-// at least one sample behind the newest.
+// A window starts at the newest sample at least window_us old (the oldest
+// kept while none is): once the ring holds that much, a span is never
+// shorter than its window, however late a PD period runs. Times only grow,
+// so the start only moves forward.
 void Supervisor::CountHistory::advance(uint32_t& first, uint32_t window_us) const {
   const uint32_t last = newest();
-  while (first != last && (first + 1) % kOverspeedSamples != last &&
-         time_us[last] - time_us[first] > window_us) {
-    first = (first + 1) % kOverspeedSamples;
+  for (uint32_t next = (first + 1) % kOverspeedSamples;
+       first != last && next != last && time_us[last] - time_us[next] >= window_us;
+       next = (next + 1) % kOverspeedSamples) {
+    first = next;
   }
 }
 
