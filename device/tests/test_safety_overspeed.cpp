@@ -167,9 +167,9 @@ TEST_F(Overspeed, LurchingAtTheLimitOnTheMeanNeverTrips) {
 
 // Above 1.2 x v_max by two counts per window, from any phase, either way,
 // with the encoder either way round, with PD periods up to 300 us late:
-// within the window, the debounce and three periods (with lateness a
-// window may start a period further back, and 20 whole milliseconds may
-// take a ninth sample) and the lateness.
+// within the window, the debounce and two periods (with lateness a window
+// may start a period further back, and 20 whole milliseconds may take a
+// ninth sample).
 TEST_F(Overspeed, AlwaysTripsAboveTheFactorByTwoCountsAWindow) {
   int cases = 0;
   for (float v_max : {2.5f, 10.0f, 30.0f}) {
@@ -179,14 +179,14 @@ TEST_F(Overspeed, AlwaysTripsAboveTheFactorByTwoCountsAWindow) {
           for (uint32_t late : {0u, 300u}) {
             configure(v_max, cpd);
             lateness_us_ = late;
+            angle_ += phase;  // before the rest: no step at the onset
             ASSERT_EQ(steady(0.0, 40), FaultCode::kNone);
-            angle_ += phase;
             const double v = sign * (1.2 * v_max + 2.0 / (kSimCountsPerDeg * 0.050) + 0.05);
             int after = -1;
             const char* how = sign > 0 ? "+" : "-";
             EXPECT_EQ(steady(v, 400, &after), FaultCode::kOverspeed)
                 << "v_max " << v_max << " phase " << phase << " sign " << how << " cpd " << cpd << " late " << late;
-            EXPECT_LE(after * kPeriodUs, 50000u + 20000u + 3 * kPeriodUs + late)
+            EXPECT_LE(after * kPeriodUs, 50000u + 20000u + 2 * kPeriodUs)
                 << "v_max " << v_max << " phase " << phase << " sign " << how << " cpd " << cpd << " late " << late;
             ++cases;
           }
@@ -258,6 +258,33 @@ TEST_F(Overspeed, TheDebounceRestartsWhenOneSampleProvesNothing) {
   hair_trigger.overspeed_time_ms = 1;  // two samples in a row
   configure(10.0f, 10.0f, hair_trigger);
   EXPECT_EQ(jerks(), FaultCode::kOverspeed);
+}
+
+// The threshold in fixed point is never below the exact product, whatever
+// the float products rounded: else a link at exactly 1.2 x v_max could show
+// a step the rounded threshold counts as proof (v_max 10, 10 counts/deg:
+// 2013.27 units, a plain floor gives 2013, and 7 counts over 50 005 us
+// would prove it).
+TEST(OverspeedThreshold, NeverBelowTheExactProduct) {
+  uint64_t state = 0x9e3779b97f4a7c15ull;
+  const auto uniform = [&state](double lo, double hi) {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    return lo + (hi - lo) * static_cast<double>(state >> 11) / 9007199254740992.0;
+  };
+  int checked = 0;
+  for (int i = 0; i < 2000000; ++i) {
+    const float factor = static_cast<float>(uniform(1.0, 3.0));
+    const float v_max = static_cast<float>(uniform(0.1, 60.0));
+    const float cpd = static_cast<float>(uniform(-200.0, 200.0));
+    const double exact = static_cast<double>(factor) * v_max * std::abs(static_cast<double>(cpd)) * 16.777216;
+    if (exact >= 4194304.0) continue;  // the claim is for thresholds below 2^22 units
+    ASSERT_GE(static_cast<double>(overspeed_threshold_q24(factor, v_max, cpd)), exact)
+        << factor << " x " << v_max << " x " << cpd;
+    ++checked;
+  }
+  EXPECT_GT(checked, 1000000);
+  EXPECT_EQ(overspeed_threshold_q24(1.2f, 10.0f, 10.0f), 2015u);  // floor 2013 + 2
+  EXPECT_EQ(overspeed_threshold_q24(1.2f, 0.0f, 10.0f), 0u);      // no motion allowed: 2 counts prove it
 }
 
 // Motors off and on again: the window starts afresh, so motion made while

@@ -23,20 +23,6 @@ int64_t jump_bound(float threshold_counts) {
   return static_cast<int32_t>(threshold_counts);  // float -> int64 would link libgcc's double code
 }
 
-// Counts per microsecond in 8.24 fixed point, two units over the float's
-// floor: the float products that made it may have rounded down by a few
-// ulp, less than a unit below 2^22, so the proof only gets stricter. At or
-// above 256 counts/us (no encoder comes near) it saturates; NaN: likewise
-// (the configuration is validated before it gets here).
-uint32_t overspeed_q24(float counts_per_us) {
-  if (is_nan(counts_per_us)) return UINT32_MAX;
-  const float q = counts_per_us * 16777216.0f;
-  if (!less(q, 4294967040.0f)) return UINT32_MAX;  // the largest float below 2^32
-  if (!greater(q, 0.0f)) return 0;
-  const uint32_t floor = static_cast<uint32_t>(q);
-  return floor > UINT32_MAX - 2u ? UINT32_MAX : floor + 2u;
-}
-
 // A count step as a float, through int32 (int64 -> float would link
 // libgcc's double code); a wilder step than that is an encoder jump anyway.
 float step_as_float(int64_t step) {
@@ -49,6 +35,18 @@ float step_as_float(int64_t step) {
 uint32_t elapsed_ms(uint32_t now_us, uint32_t since_us) { return (now_us - since_us) / 1000u; }
 
 }  // namespace
+
+// Two units over the float's floor: the three float products may each have
+// rounded down, together by less than a unit below 2^22, so the proof only
+// gets stricter. At or above 256 counts/us (no encoder comes near) it
+// saturates; NaN: likewise (the configuration is validated before it gets
+// here).
+uint32_t overspeed_threshold_q24(float factor, float max_speed_deg_s, float counts_per_deg) {
+  const float q = factor * max_speed_deg_s * abs_f(counts_per_deg) * 1.0e-6f * 16777216.0f;
+  if (is_nan(q) || !less(q, 4294967040.0f)) return UINT32_MAX;  // the largest float below 2^32
+  if (!greater(q, 0.0f)) return 0;
+  return static_cast<uint32_t>(q) + 2u;  // at most 2^32 - 254
+}
 
 bool SafetyConfig::valid() const {
   return is_finite(hard_envelope_margin_deg) && hard_envelope_margin_deg >= 0.0f &&
@@ -93,8 +91,8 @@ void Supervisor::configure(const SafetyConfig& config, const LinkLimits soft[hal
     const float by_speed = config.encoder_jump_speed_deg_s * pd_period_s * abs_f(counts_per_deg[i]);
     jump_threshold_counts_[i] = max_f(static_cast<float>(config.encoder_jump_counts), by_speed);
     jump_bound_counts_[i] = jump_bound(jump_threshold_counts_[i]);
-    overspeed_q24_[i] = overspeed_q24(config.overspeed_factor * soft[i].max_speed_deg_s *
-                                      abs_f(counts_per_deg[i]) * 1.0e-6f);
+    overspeed_q24_[i] = overspeed_threshold_q24(config.overspeed_factor, soft[i].max_speed_deg_s,
+                                                counts_per_deg[i]);
     monitors_[i].have_count = false;
   }
   stall_reference_counts_ = static_cast<float>(config.stall_counts + 1);
@@ -262,8 +260,8 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
     return r;
   }
 
-  // The counts prove the mean speed over the last 20 ms or the last 50 ms
-  // above overspeed_factor x v_max. Not the 20 ms speed estimate: at 11.1
+  // The counts prove the mean speed over the last 20 ms or 50 ms (a span at
+  // least that long) above overspeed_factor x v_max. Not the 20 ms speed estimate: at 11.1
   // counts/deg its steps of 4.5 deg/s exceed the 20 % margin of 10 deg/s.
   const uint32_t proof = proven_overspeed(i);
   if (m.overspeed.update(proof != history_.newest(), now) >= config_.overspeed_time_ms) {

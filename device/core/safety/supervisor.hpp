@@ -77,6 +77,10 @@ struct SafetyConfig {
   bool valid() const;
 };
 
+// overspeed_factor x the speed limit x |counts_per_deg| in counts per
+// microsecond, 8.24 fixed point, never below the exact product.
+uint32_t overspeed_threshold_q24(float factor, float max_speed_deg_s, float counts_per_deg);
+
 // The largest lag threshold the resistance detector uses: at the most
 // relaxed sensitivity, ResistanceConfig::at_sensitivity gives 3.5 - 2 s deg.
 constexpr float kResistanceLagMaxDeg = 3.5f;
@@ -182,8 +186,9 @@ class Supervisor {
     int32_t count[kOverspeedSamples][hal::kLinkCount] = {};
     uint32_t head = 0;
     uint32_t filled = 0;
-    // The oldest kept sample no more than each window before the newest (or
-    // the one before the newest; the newest itself while it is alone).
+    // Each window's first sample: the newest kept at least the window old
+    // (the oldest kept while none is; the newest itself while it is alone),
+    // so a span is at least its window once the ring holds that much.
     uint32_t start = 0;
     uint32_t fast_start = 0;
     void push(const SupervisorInput& input, uint32_t fast_window_us, uint32_t window_us);
