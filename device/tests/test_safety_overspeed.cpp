@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <string>
 #include <vector>
 
 #include "safety/supervisor.hpp"
@@ -183,11 +184,11 @@ TEST_F(Overspeed, AlwaysTripsAboveTheFactorByTwoCountsAWindow) {
             ASSERT_EQ(steady(0.0, 40), FaultCode::kNone);
             const double v = sign * (1.2 * v_max + 2.0 / (kSimCountsPerDeg * 0.050) + 0.05);
             int after = -1;
-            const char* how = sign > 0 ? "+" : "-";
-            EXPECT_EQ(steady(v, 400, &after), FaultCode::kOverspeed)
-                << "v_max " << v_max << " phase " << phase << " sign " << how << " cpd " << cpd << " late " << late;
-            EXPECT_LE(after * kPeriodUs, 50000u + 20000u + 2 * kPeriodUs)
-                << "v_max " << v_max << " phase " << phase << " sign " << how << " cpd " << cpd << " late " << late;
+            const std::string where = "v_max " + std::to_string(v_max) + " phase " + std::to_string(phase) +
+                                      " speed " + std::to_string(v) + " cpd " + std::to_string(cpd) +
+                                      " late " + std::to_string(late);
+            EXPECT_EQ(steady(v, 400, &after), FaultCode::kOverspeed) << where;
+            EXPECT_LE(after * kPeriodUs, 50000u + 20000u + 2 * kPeriodUs) << where;
             ++cases;
           }
         }
@@ -276,7 +277,9 @@ TEST(OverspeedThreshold, NeverBelowTheExactProduct) {
     const float factor = static_cast<float>(uniform(1.0, 3.0));
     const float v_max = static_cast<float>(uniform(0.1, 60.0));
     const float cpd = static_cast<float>(uniform(-200.0, 200.0));
-    const double exact = static_cast<double>(factor) * v_max * std::abs(static_cast<double>(cpd)) * 16.777216;
+    // the exact product in double, in units of 2^-24 counts/us
+    const double exact =
+        static_cast<double>(factor) * v_max * std::abs(static_cast<double>(cpd)) * 16.777216;
     if (exact >= 4194304.0) continue;  // the claim is for thresholds below 2^22 units
     ASSERT_GE(static_cast<double>(overspeed_threshold_q24(factor, v_max, cpd)), exact)
         << factor << " x " << v_max << " x " << cpd;

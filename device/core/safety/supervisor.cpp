@@ -261,8 +261,9 @@ FaultRecord Supervisor::check_link(uint8_t i, const LinkSample& s, const Supervi
   }
 
   // The counts prove the mean speed over the last 20 ms or 50 ms (a span at
-  // least that long) above overspeed_factor x v_max. Not the 20 ms speed estimate: at 11.1
-  // counts/deg its steps of 4.5 deg/s exceed the 20 % margin of 10 deg/s.
+  // least that long) above overspeed_factor x v_max. Not the 20 ms speed
+  // estimate: at 11.1 counts/deg its steps of 4.5 deg/s exceed the 20 %
+  // margin of 10 deg/s.
   const uint32_t proof = proven_overspeed(i);
   if (m.overspeed.update(proof != history_.newest(), now) >= config_.overspeed_time_ms) {
     r.code = FaultCode::kOverspeed;
