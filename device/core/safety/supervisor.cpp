@@ -23,13 +23,13 @@ int64_t jump_bound(float threshold_counts) {
   return static_cast<int32_t>(threshold_counts);  // float -> int64 would link libgcc's double code
 }
 
-// A count step as a float, through int32 (int64 -> float would link
-// libgcc's double code); a wilder step than that is an encoder jump anyway.
-float step_as_float(int64_t step) {
-  if (step > INT32_MAX) step = INT32_MAX;
-  if (step < -INT32_MAX) step = -INT32_MAX;
-  return static_cast<float>(static_cast<int32_t>(step));
+// now - then of two raw counts modulo 2^32, and the magnitude of such a
+// step: the overspeed window's steps (the encoder-jump check lets no wild
+// one through, so they are far from 2^31).
+uint32_t count_delta(int32_t now, int32_t then) {
+  return static_cast<uint32_t>(now) - static_cast<uint32_t>(then);
 }
+uint32_t magnitude(uint32_t delta) { return (delta & 0x80000000u) != 0u ? 0u - delta : delta; }
 
 // Microseconds to whole milliseconds, as the thresholds are stated.
 uint32_t elapsed_ms(uint32_t now_us, uint32_t since_us) { return (now_us - since_us) / 1000u; }
@@ -132,14 +132,11 @@ void Supervisor::CountHistory::advance(uint32_t& first, uint32_t window_us) cons
 // The link's true travel over a span is more than |step| - 1 counts (each
 // count is an interval of angle), so (|step| - 1) >= overspeed counts per
 // us x span proves its mean speed over the span above the threshold. In
-// integers: 8.24 fixed point, one UMULL. The step is taken modulo 2^32 (a
-// step the encoder-jump check lets through is far smaller). A step of 0 or
-// 1 proves nothing (a link resting on an edge toggles by 1).
+// integers: 8.24 fixed point, one UMULL. A step of 0 or 1 proves nothing
+// (a link resting on an edge toggles by 1).
 bool Supervisor::proven_since(uint8_t i, uint32_t first) const {
   const uint32_t last = history_.newest();
-  const uint32_t d = static_cast<uint32_t>(history_.count[last][i]) -
-                     static_cast<uint32_t>(history_.count[first][i]);
-  const uint32_t step = (d & 0x80000000u) != 0u ? 0u - d : d;
+  const uint32_t step = magnitude(count_delta(history_.count[last][i], history_.count[first][i]));
   if (step < 2u) return false;
   const uint32_t span_us = history_.time_us[last] - history_.time_us[first];
   return static_cast<uint64_t>(step - 1u) << 24 >=
@@ -159,8 +156,10 @@ float Supervisor::mean_speed_deg_s(uint8_t i, uint32_t first) const {
   const uint32_t last = history_.newest();
   const uint32_t span_us = history_.time_us[last] - history_.time_us[first];
   if (span_us == 0 || !greater(abs_f(counts_per_deg_[i]), 0.0f)) return 0.0f;
-  const int64_t step = count_step(history_.count[last][i], history_.count[first][i]);
-  return step_as_float(step) / (counts_per_deg_[i] * static_cast<float>(span_us) * 1.0e-6f);
+  const uint32_t delta = count_delta(history_.count[last][i], history_.count[first][i]);
+  const float step = static_cast<float>(magnitude(delta));
+  const float signed_step = (delta & 0x80000000u) != 0u ? -step : step;
+  return signed_step / (counts_per_deg_[i] * static_cast<float>(span_us) * 1.0e-6f);
 }
 
 void Supervisor::restart_motion_monitors() {
