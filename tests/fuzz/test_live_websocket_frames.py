@@ -59,7 +59,8 @@ def test_random_text_frames_are_answered_and_the_socket_stays_open(live) -> None
                 assert answer["detail"].startswith("not understood: ") and "Traceback" not in answer["detail"]
 
         send()
-        ws.send(json.dumps({"state_hz": 5}))  # still the same, working socket
+        # still the same, working socket; devices too, since a random frame may have set a filter
+        ws.send(json.dumps({"state_hz": 5, "devices": None}))
         assert _answer(ws) == {"topic": "settings", "state_hz": 5.0, "devices": None}
     finally:
         ws.close()
