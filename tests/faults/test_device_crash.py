@@ -22,7 +22,7 @@ def test_the_job_is_interrupted_and_the_returning_device_stays_still(rig: Rig) -
     noticed_s = time.monotonic() - crashed_at
     assert done["state"] == "interrupted" and "link lost" in done["reason"], done
     rig.start_sim()
-    # the job's end is the gateway's record (committed within its 100 ms batch), not the webapp's guess
+    # the job's end is the gateway's record (an event: committed at once), not the webapp's guess
     assert wait_for(lambda: rig.gateway_job_state(run["job_id"]) == "interrupted", 10), "the gateway did not record it"
     records = rig.gateway_records(run["job_id"])
     back = wait_for(lambda: [r for r in rig.gateway_records_after(records[-1]["seq"], 10_000)

@@ -5,7 +5,7 @@ the device hears no host frame, holds at 300 ms (RUNNING → HELD) and at
 1 s latches ``host_silence`` with the motors off; the worm gears keep the
 leg where it is. The restarted gateway finds the fault latched and never
 restarts motion; the webapp marks the run ``interrupted``. What the killed
-gateway stored (all but its last ≤ 100 ms batch) is in the webapp too.
+gateway stored (all but its last ≤ 500 ms batch) is in the webapp too.
 """
 
 from __future__ import annotations

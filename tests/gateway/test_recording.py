@@ -113,6 +113,26 @@ def test_the_database_is_in_wal_mode(tmp_path) -> None:
         assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
 
 
+def _on_disk(db_path) -> list[int]:
+    """The seqs committed, as another process would see them (not the recorder's own reads, which flush)."""
+    with sqlite3.connect(db_path) as db:
+        return [row[0] for row in db.execute("SELECT seq FROM records ORDER BY seq")]
+
+
+def test_an_event_is_committed_at_once_with_everything_before_it_and_state_waits_for_the_interval(tmp_path) -> None:
+    with Recorder(tmp_path / "r.db", device_id="d", flush_interval_s=60) as rec:
+        for i in range(3):
+            rec.record(make_state(i))
+        rec.record(make_progress(1, 10))
+        time.sleep(0.3)
+        assert _on_disk(tmp_path / "r.db") == [], "state and progress wait for the interval (60 s here)"
+        rec.record(JobTransitionEvent(job_id="j1", previous="running", current="failed"))
+        deadline = time.monotonic() + 5.0
+        while _on_disk(tmp_path / "r.db") != [1, 2, 3, 4, 5] and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert _on_disk(tmp_path / "r.db") == [1, 2, 3, 4, 5]
+
+
 _WRITER = textwrap.dedent(
     """
     import sys, time

@@ -7,9 +7,13 @@ nothing is lost while the webapp is away and a monitor that joins late can
 fetch what it missed by sequence number (the ``history`` queryable).
 
 Durability: SQLite in WAL mode, ``synchronous=FULL``; messages are written
-in transactions of up to ``flush_records`` or ``flush_interval_s`` (100 ms)
-worth, so a crash or power cut loses at most the last uncommitted batch and
-never leaves half a record or a broken database. A reader always sees the
+in transactions of up to ``flush_records`` or ``flush_interval_s`` (500 ms)
+worth, and an event (a fault, a job transition, a command...) is committed
+at once with everything queued before it. So a crash or power cut loses at
+most the last 500 ms of state and job progress, never an event whose
+commit had time to finish (a few ms), and never leaves half a record or a
+broken database. (Each commit costs ~0.7 ms of CPU cold, whatever its
+size: at 100 ms it was 0.7 % of a core, bench/gateway/README.md.) A reader always sees the
 pending batch too (:meth:`Recorder.read` flushes first), so a backfill never
 has a hole between what is on disk and what is live.
 
@@ -111,8 +115,11 @@ class Recorder:
 
     :meth:`record` only stamps and queues (a short lock, no I/O), so the
     publishing path never waits on the disk; a background thread commits
-    the queue every ``flush_interval_s`` (or sooner once ``flush_records``
-    are waiting)."""
+    the queue every ``flush_interval_s``, sooner once ``flush_records`` are
+    waiting, and at once after a message on a topic of
+    :attr:`commit_at_once` (events)."""
+
+    commit_at_once = frozenset({"event"})
 
     def __init__(
         self,
@@ -120,7 +127,7 @@ class Recorder:
         *,
         device_id: str,
         retention: Retention = Retention(),
-        flush_interval_s: float = 0.1,
+        flush_interval_s: float = 0.5,
         flush_records: int = 200,
         reserve_seqs: int = 400,
         synchronous: str = "FULL",
@@ -206,11 +213,11 @@ class Recorder:
                     )
                     if stamped.job_id is not None:
                         self._note_run(stamped, seq)
-                    backlog = len(self._pending)
+                    urgent = len(self._pending) >= self.flush_records or stamped.topic in self.commit_at_once
                     break
             # the flusher fell behind by reserve_seqs (rare): no seq is handed out unreserved
             self._reserve_now()
-        if backlog >= self.flush_records:
+        if urgent:
             self._wake.set()
         return stamped, data
 
