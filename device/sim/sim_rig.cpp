@@ -10,19 +10,19 @@ namespace rehap::sim {
 // ---------------------------------------------------------------------------
 // NoisyLink
 
-size_t NoisyLink::mangle(uint8_t* data, size_t length, const Rates& r) {
+size_t NoisyLink::mangle(uint8_t* data, size_t length, const Rates& r, std::mt19937_64& rng) {
   if (r.corrupt <= 0.0 && r.drop <= 0.0) return length;
   std::uniform_real_distribution<double> u(0.0, 1.0);
   std::uniform_int_distribution<int> byte(1, 255);
   size_t kept = 0;
   for (size_t i = 0; i < length; ++i) {
-    if (r.drop > 0.0 && u(rng_) < r.drop) {
+    if (r.drop > 0.0 && u(rng) < r.drop) {
       ++dropped_;
       continue;
     }
     uint8_t b = data[i];
-    if (r.corrupt > 0.0 && u(rng_) < r.corrupt) {
-      b = static_cast<uint8_t>(b ^ static_cast<uint8_t>(byte(rng_)));  // never the same byte
+    if (r.corrupt > 0.0 && u(rng) < r.corrupt) {
+      b = static_cast<uint8_t>(b ^ static_cast<uint8_t>(byte(rng)));  // never the same byte
       ++corrupted_;
     }
     data[kept++] = b;
@@ -34,7 +34,7 @@ size_t NoisyLink::read(uint8_t* out, size_t capacity) {
   // Bytes are lost on the way in: read, mangle, hand over what is left (a
   // read of zero while bytes were dropped is the same as a quiet line).
   const size_t n = inner_.read(out, capacity);
-  const size_t kept = mangle(out, n, rx_);
+  const size_t kept = mangle(out, n, rx_, rx_rng_);
   if (debug_) {
     for (size_t i = 0; i < kept; ++i) {
       for (auto r = debug_decoder_.push(out[i]); r != protocol::FrameDecoder::Result::kNeedMore; r = debug_decoder_.poll()) {
@@ -57,7 +57,7 @@ size_t NoisyLink::write(const uint8_t* data, size_t length) {
   while (done < length) {
     const size_t chunk = std::min(sizeof buffer, length - done);
     std::copy(data + done, data + done + chunk, buffer);
-    const size_t kept = mangle(buffer, chunk, tx_);
+    const size_t kept = mangle(buffer, chunk, tx_, tx_rng_);
     const size_t written = inner_.write(buffer, kept);
     if (written < kept) return done + written;  // a full line: the rest is the device's to count
     done += chunk;

@@ -40,7 +40,8 @@ namespace rehap::sim {
 class NoisyLink final : public hal::ByteLink {
  public:
   NoisyLink(hal::ByteLink& inner, uint64_t seed)
-      : inner_(inner), rng_(seed), debug_(std::getenv("REHAP_SIM_DEBUG_RX") != nullptr) {}
+      : inner_(inner), rx_rng_(seed), tx_rng_(seed ^ 0x9E3779B97F4A7C15ull),
+        debug_(std::getenv("REHAP_SIM_DEBUG_RX") != nullptr) {}
 
   struct Rates {
     double corrupt = 0.0;  // per byte: replaced by a random different byte
@@ -57,11 +58,16 @@ class NoisyLink final : public hal::ByteLink {
   uint64_t dropped() const { return dropped_; }
 
  private:
-  // Applies the rates in place; returns the bytes kept.
-  size_t mangle(uint8_t* data, size_t length, const Rates& r);
+  // Applies the rates in place with that direction's generator; returns the bytes kept.
+  size_t mangle(uint8_t* data, size_t length, const Rates& r, std::mt19937_64& rng);
 
   hal::ByteLink& inner_;
-  std::mt19937_64 rng_;
+  // One generator per direction: which of the host's bytes are hit depends
+  // on the seed and on how many the host sent, not on how its writes
+  // interleave with the device's reports (a timing change in the gateway
+  // must not change how noisy its line was).
+  std::mt19937_64 rx_rng_;
+  std::mt19937_64 tx_rng_;
   Rates rx_;
   Rates tx_;
   uint64_t corrupted_ = 0;

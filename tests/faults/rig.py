@@ -260,12 +260,16 @@ class Rig:
         while no gateway spoke to it (host silence) is cleared, as the operator would."""
         self.revive()
         deadline = time.monotonic() + timeout_s
+        called_at = time.time()
         last_seen = None
         while time.monotonic() < deadline:
             device = self.device()
             job = device.get("job") or {}
-            # reports flowing (100 Hz: last_seen_s moves between two polls), not the last state of a lost link
-            fresh = last_seen is not None and device.get("last_seen_s") not in (None, last_seen)
+            # reports flowing (100 Hz: last_seen_s moves between two polls), not the last state of a lost link;
+            # and seen since this call: the webapp's view of a device stopped just before it (its last reports,
+            # its last state) would otherwise pass for the one started since
+            fresh = last_seen is not None and device.get("last_seen_s") not in (None, last_seen) \
+                and device["last_seen_s"] > called_at
             last_seen = device.get("last_seen_s")
             if device.get("present") and fresh and device.get("state") in ("idle", "locked") and (
                     job.get("state") in FINAL + (None,) or (job.get("run_id") and self.run(job["run_id"])["state"] in FINAL)):
