@@ -130,7 +130,7 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
         await service.connection.wait_connected(5)
         if job:  # a long slow job, so the runner's per-report work (progress, streaming) is in the figure
             routine = "t20a10b10\nt20a0b0\n" * 3
-            reply = await service.command(StartJob(routine=routine, limits=DEFAULT_LIMITS, controller="paper",
+            reply = await service.command(StartJob(routine=routine, limits=DEFAULT_LIMITS, controller="rehap",
                                                    resistance_sensitivity=0.0))
             if not reply.accepted:
                 raise SystemExit(f"job refused: {reply.reason}")
@@ -149,7 +149,8 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
         threads1 = thread_cpu_s()
         path1, put1, decode1 = in_path[0], put_s[0], in_decode[0]
         load1 = os.getloadavg()
-        job_state = service.runner.job.state.value if service.runner.job else None
+        ran = service.runner.job
+        job_state = None if ran is None else f"{ran.state.value} at {ran.progress:.0%}" + (f" ({ran.reason})" if ran.reason else "")
         await service.stop()
     n = r1 - r0
     result = {

@@ -261,11 +261,32 @@ def test_a_gateway_stall_lets_the_device_hold_and_the_job_says_why(sim):
     run_async(main(), 20)
 
 
+def test_a_report_gate_that_raises_sends_every_report_to_the_loop(sim):
+    """A bug in an off-loop gate must not lose reports: they go the safe way."""
+
+    async def main():
+        async with gateway(sim.url) as service:
+            on_loop: list[int] = []
+
+            def broken_gate(report):
+                raise RuntimeError("a bug in a gate")
+
+            service.control.on_report(lambda r: on_loop.append(r.device_time_us), off_loop_gate=broken_gate)
+            await asyncio.sleep(0.5)
+            assert len(on_loop) >= 30, f"{len(on_loop)} reports reached the loop in 0.5 s"
+            assert on_loop == sorted(set(on_loop))
+            states = [m.device_time_us for m in service.seen if m.topic == "state"]
+            assert set(on_loop) <= set(states), "and each was published"
+
+    run_async(main(), 20)
+
+
 def test_plain_reports_skip_the_event_loop_and_everything_else_still_reaches_it(sim):
     """The link's reader thread takes a plain state report itself (the
     service's State is emitted there, in order, every report), so the loop
-    does not wake for it; a command still sees the reports it waits for, a
-    job gets every report on the loop."""
+    does not wake for it; a command still sees the reports it waits for; a
+    running job gets one at every change and at least one per progress
+    period on the loop, and its progress is still published at ~10 Hz."""
 
     async def main():
         async with gateway(sim.url) as service:
@@ -287,9 +308,17 @@ def test_plain_reports_skip_the_event_loop_and_everything_else_still_reaches_it(
             assert report is not None
             job = await start_running(service, executed_ms=200)
             link = service.connection.link
-            delivered = link._delivered
-            await asyncio.sleep(0.3)
-            assert link._delivered - delivered >= 20, "a running job's reports go to the loop"
+            delivered, taken = link._delivered, link.off_loop_messages
+            published = len(progress_of(service, job.job_id))
+            await asyncio.sleep(0.5)
+            to_loop, off_loop = link._delivered - delivered, link.off_loop_messages - taken
+            assert job.state.value == "running"
+            assert off_loop >= 25, f"a running job's unchanged reports skip the loop too ({off_loop} did)"
+            assert 4 <= to_loop <= 25, f"one per progress period and at every change: {to_loop} in 0.5 s"
+            assert len(progress_of(service, job.job_id)) - published >= 4, "progress at ~10 Hz"
+            states = [m for m in service.seen if m.topic == "state"]
+            assert [s.device_time_us for s in states] == sorted({s.device_time_us for s in states}), \
+                "every report once, in order, while a job runs too"
             assert (await service.command(api.Cancel())).accepted
             await service.runner.wait_final(job, 3)
 

@@ -401,7 +401,12 @@ class ConnectionManager:
         if listeners is None:
             return False
         for accepts, _ in listeners:
-            if not accepts(message):
+            try:
+                if not accepts(message):
+                    return False
+            except Exception:  # noqa: BLE001 - a gate's bug sends the message the safe way: to the loop
+                log.exception("connection listener %s failed judging %s (reader thread)",
+                              getattr(accepts, "__qualname__", accepts), message.NAME)
                 return False
         if isinstance(message, StateReport):
             self.last_report = message

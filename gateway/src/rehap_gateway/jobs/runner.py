@@ -89,6 +89,7 @@ class JobRunner:
         self._host_stall = False
         self._resistance_seen = False
         self._stale_motion = False
+        self._followed: tuple | None = None  # _follow_key after the last report _on_report took
         control.on_report(self._on_report, off_loop_gate=self._idle_for)
         control.on_event(self._on_event)
         control.on_link(self._on_link)
@@ -173,6 +174,7 @@ class JobRunner:
             if job.cancel_requested:
                 self._finish(job, JobState.CANCELLED, "cancelled before motion started")
                 return
+            self._followed = None  # (a new job's key differs anyway: its id)
             job.first_segment_id = control.allocate_segment_ids(len(job.compiled.segments))
             job.started_ms = monotonic_ms()
             self._transition(job, JobState.RUNNING, "")
@@ -215,6 +217,12 @@ class JobRunner:
     # ------------------------------------------------------------ following the device
 
     def _on_report(self, report: StateReport) -> None:
+        self._follow(report)
+        job = self.job
+        link = self.control.connection.link
+        self._followed = None if job is None or link is None else self._follow_key(job, report, link.acked_at_message)
+
+    def _follow(self, report: StateReport) -> None:
         job = self.job
         if self._stale_motion:
             # The first report after a reconnect: what an interrupted job
@@ -267,12 +275,40 @@ class JobRunner:
 
     def _idle_for(self, report: StateReport) -> bool:
         """On the link's reader thread: True if :meth:`_on_report` would do
-        nothing with ``report`` (no stale motion to cancel, no job streaming
-        or following the device), so it may skip the loop."""
+        nothing with ``report``, so it may skip the loop: no stale motion to
+        cancel, and no job streaming or following the device — or one that
+        is, but for which nothing that :meth:`_follow` acts on moved since
+        the last report it took (:meth:`_follow_key`: the device's state,
+        configuration, queue credits, segments, the acks, the job's own
+        state and requests) and no progress is due. What such a report
+        carries besides (elapsed time, angles) only feeds the progress,
+        which the next report taken brings up to date: progress is due every
+        :data:`PROGRESS_PERIOD_MS`, so a running job takes 10-25 reports a
+        second (one per progress period, one at every segment, credit or
+        ack that moved) rather than 100, and every change at once. It only
+        looks, and never while the loop still has a report to deliver (the
+        link asks only when all it posted was delivered), so ``_followed``
+        is the key of the report just before this one that the loop took;
+        a value the loop changes meanwhile makes the keys differ (the
+        report goes to the loop) or is seen one report later."""
         if self._stale_motion:
             return False
         job = self.job
-        return job is None or job.state.final or job.first_segment_id == 0
+        if job is None or job.state.final or job.first_segment_id == 0:
+            return True
+        link = self.control.connection.link
+        if link is None or monotonic_ms() - self._last_progress_ms >= PROGRESS_PERIOD_MS:
+            return False
+        # the sender's acks now, not at this report's frame: never older, so a
+        # change is never missed (it only sends a report to the loop sooner)
+        return self._follow_key(job, report, link.sender.acknowledged_through) == self._followed
+
+    @staticmethod
+    def _follow_key(job: Job, report: StateReport, acked_through: int) -> tuple:
+        """Everything :meth:`_follow` decides on besides the progress."""
+        return (job.job_id, job.state, job.cancel_requested, job.hold_requested, job.sent,
+                report.state, report.config_crc, report.queue_credits, report.segment_id,
+                report.last_completed_segment_id, acked_through)
 
     def _hold_reason(self, job: Job) -> str:
         if job.cancel_requested:
@@ -298,6 +334,7 @@ class JobRunner:
             self._cancel_device()
 
     def _on_link(self, kind: str, detail: object) -> None:
+        self._followed = None  # a new link's sender counts its acks from 0 again
         if kind == "disconnected":
             if self.control.owner == "job":
                 self.control.owner = None

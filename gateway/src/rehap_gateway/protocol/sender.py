@@ -177,8 +177,10 @@ class HostSender:
     @property
     def acknowledged_through(self) -> int:
         """The ticket of the newest frame the device has acknowledged.
-        Tickets grow across sessions; one dropped by :meth:`start_session`
-        is never acknowledged later."""
+        Never goes back in this sender's life: tickets grow across its
+        sessions (:meth:`start_session`, an identify retry on one link), and
+        one dropped by :meth:`start_session` is never acknowledged later. A
+        new link has a new sender, counting from 0 again."""
         return self._acked_through
 
     def unacknowledged(self) -> list[HostMessage]:
