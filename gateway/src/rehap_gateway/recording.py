@@ -13,9 +13,9 @@ at once with everything queued before it. So a crash or power cut loses at
 most the last 500 ms of state and job progress, never an event whose
 commit had time to finish (a few ms), and never leaves half a record or a
 broken database. (Each commit costs ~0.7 ms of CPU cold, whatever its
-size: at 100 ms it was 0.7 % of a core, bench/gateway/README.md.) A reader always sees the
-pending batch too (:meth:`Recorder.read` flushes first), so a backfill never
-has a hole between what is on disk and what is live.
+size: at 100 ms it was 0.7 % of a core, bench/gateway/README.md.) A reader
+always sees the pending batch too (:meth:`Recorder.read` flushes first), so
+a backfill never has a hole between what is on disk and what is live.
 
 Numbering never goes back, even across a crash: a message is published
 as soon as it is stamped, before its batch is committed, so a crash can
