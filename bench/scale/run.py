@@ -205,7 +205,10 @@ async def start_profiles(py_spy: str, procs: Processes, seconds: float) -> list[
 async def drive(url: str, args: argparse.Namespace, browsers: list[Browser],
                 procs: Processes, sampler: ProcSampler) -> Outcome:
     out = Outcome(browsers=browsers)
-    limits = httpx.Limits(max_connections=50, max_keepalive_connections=20)
+    # An idle connection is dropped here before uvicorn's 5 s keep-alive timeout closes it: at equal
+    # timeouts (httpx's default expiry is 5 s too) a request can go out on a socket the server is
+    # closing ("Server disconnected without sending a response"), which a browser would retry.
+    limits = httpx.Limits(max_connections=50, max_keepalive_connections=20, keepalive_expiry=4.0)
     try:
         for b in browsers:
             b.client = httpx.AsyncClient(base_url=url, timeout=60, limits=limits)
