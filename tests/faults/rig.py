@@ -262,15 +262,18 @@ class Rig:
         deadline = time.monotonic() + timeout_s
         called_at = time.time()
         last_seen = None
+        moved = 0  # consecutive polls at which last_seen_s moved on, past called_at
         while time.monotonic() < deadline:
             device = self.device()
             job = device.get("job") or {}
-            # reports flowing (100 Hz: last_seen_s moves between two polls), not the last state of a lost link;
-            # and seen since this call: the webapp's view of a device stopped just before it (its last reports,
-            # its last state) would otherwise pass for the one started since
-            fresh = last_seen is not None and device.get("last_seen_s") not in (None, last_seen) \
-                and device["last_seen_s"] > called_at
-            last_seen = device.get("last_seen_s")
+            # Reports flowing (100 Hz: last_seen_s moves on between every two polls), not the last state of a
+            # lost link. Any record moves last_seen_s, so one move can be the tail of a device stopped just
+            # before this call (its fault and "link lost" events arriving late, its state the last it had):
+            # only two moves in a row, both since the call, show a stream.
+            seen = device.get("last_seen_s")
+            moved = moved + 1 if last_seen is not None and seen not in (None, last_seen) and seen > called_at else 0
+            fresh = moved >= 2
+            last_seen = seen
             if device.get("present") and fresh and device.get("state") in ("idle", "locked") and (
                     job.get("state") in FINAL + (None,) or (job.get("run_id") and self.run(job["run_id"])["state"] in FINAL)):
                 return device
