@@ -128,7 +128,7 @@ async def measure(url: str, zenoh_port: int, seconds: float, warmup_s: float, pr
         server._publishers = {topic: _TimedPublisher(p) for topic, p in server._publishers.items()}
         await service.start()
         await service.connection.wait_connected(5)
-        if job:  # a long slow job, so the runner's per-report work (progress, streaming) is in the figure
+        if job:  # a long slow job: the reports it takes on the loop, its progress and streaming are in the figure
             routine = "t20a10b10\nt20a0b0\n" * 3
             reply = await service.command(StartJob(routine=routine, limits=DEFAULT_LIMITS, controller="rehap",
                                                    resistance_sensitivity=0.0))

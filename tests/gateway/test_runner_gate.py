@@ -27,6 +27,8 @@ CRC = 0xABC
 FIRST = 100
 
 
+# Fakes of just what _idle_for and _follow read or call: the clock, the link's
+# acks, and submit (which hands out tickets as the real sender does).
 class Clock:
     now = 10_000
 
@@ -80,11 +82,11 @@ def make_report(state, credits, seg, elapsed, lcs, crc):
         last_completed_segment_id=lcs, position_valid=1)
 
 
-n = len(COMPILED.segments)
+SEGMENT_IDS = [0] + list(range(FIRST, FIRST + len(COMPILED.segments)))
 report_st = st.tuples(
     st.sampled_from([DeviceState.IDLE, DeviceState.RUNNING, DeviceState.HELD, DeviceState.FAULT, DeviceState.LOCKED]),
-    st.integers(0, 8), st.sampled_from([0] + list(range(FIRST, FIRST + n))), st.integers(0, 700),
-    st.sampled_from([0] + list(range(FIRST, FIRST + n))), st.sampled_from([CRC, CRC, CRC, 0x123]))
+    st.integers(0, 8), st.sampled_from(SEGMENT_IDS), st.integers(0, 700),
+    st.sampled_from(SEGMENT_IDS), st.sampled_from([CRC, CRC, CRC, 0x123]))
 action_st = st.one_of(
     st.tuples(st.just("report"), report_st, st.integers(0, 25), st.booleans()),
     st.tuples(st.just("ack"), st.integers(0, 3)),

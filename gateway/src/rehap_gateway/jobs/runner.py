@@ -174,7 +174,6 @@ class JobRunner:
             if job.cancel_requested:
                 self._finish(job, JobState.CANCELLED, "cancelled before motion started")
                 return
-            self._followed = None  # (a new job's key differs anyway: its id)
             job.first_segment_id = control.allocate_segment_ids(len(job.compiled.segments))
             job.started_ms = monotonic_ms()
             self._transition(job, JobState.RUNNING, "")
