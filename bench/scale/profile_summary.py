@@ -31,10 +31,13 @@ WAITS = ("Condition.wait", "EpollSelector.select", "sleep", "Queue.get", "select
 def summarize(path: Path) -> list[str]:
     parts: collections.Counter[str] = collections.Counter()
     total = 0
+    pending = ""  # a frame's text can hold a newline (py-spy prints it as is): such a stack spans lines
     for line in path.read_text().splitlines():
-        stack, _, count = line.rpartition(" ")
-        if not stack:
+        stack, _, count = (pending + line).rpartition(" ")
+        if not count.isdigit():
+            pending += line + "\n"
             continue
+        pending = ""
         n = int(count)
         total += n
         frames = stack.split(";")

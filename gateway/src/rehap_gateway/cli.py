@@ -117,6 +117,7 @@ def run_gateway(args: argparse.Namespace) -> int:
 
 async def _gateway(args: argparse.Namespace, settings: Any) -> int:
     from .api.server import serve
+    from .heap import freeze_startup_heap
     from .recording import Recorder, RecordingError, Retention
 
     try:
@@ -141,6 +142,7 @@ async def _gateway(args: argparse.Namespace, settings: Any) -> int:
         async with serve(service, args.device_id, settings=settings, recorder=recorder):
             print(f"rehap gateway: serving {args.serial} as rehap/{args.device_id}/** "
                   f"(recording {db_path}, seq {recorder.last_seq})", file=sys.stderr)
+            freeze_startup_heap()
             await stop.wait()
     finally:
         for name in ("stop", "close"):

@@ -18,6 +18,7 @@ from pydantic import ValidationError
 from sqlalchemy import select
 
 from rehap_gateway.api.zenoh_config import ZenohConfigError, add_zenoh_arguments, build_config, settings_from_args
+from rehap_gateway.heap import freeze_startup_heap
 
 from .settings import WebSettings, load_settings
 
@@ -71,9 +72,11 @@ def run_web(args: argparse.Namespace) -> int:
     print(f"rehap web: http://{settings.host}:{port}/", flush=True)
     # no permessage-deflate: compressing every /api/live message (~0.5 kB of state, 10-20 a second
     # per socket) was a quarter of the event loop's time sending them; the bytes saved do not matter
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", access_log=False, ws="websockets-sansio",
-                                           ws_per_message_deflate=False, lifespan="on"))
-    server.run(sockets=[listener])
+    config = uvicorn.Config(app, log_level="warning", access_log=False, ws="websockets-sansio",
+                            ws_per_message_deflate=False, lifespan="on")
+    config.load()  # uvicorn's protocol modules imported now, so that they are frozen with the rest
+    freeze_startup_heap()
+    uvicorn.Server(config).run(sockets=[listener])
     return 0
 
 
