@@ -30,6 +30,7 @@ from .recorder import RunRecorder
 from .report import Reports
 from .routers import auth, capture, devices, patients, preferences, routines, runs
 from .routers import teach as teach_router
+from .session_cache import SessionCache
 from .settings import WebSettings
 from .teach import TeachServer
 from .timing import ServerTiming
@@ -71,6 +72,7 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
     app.state.settings = settings
     app.state.db = db
     app.state.throttle = Throttle(settings.login_max_failures, settings.login_window_s, settings.login_lockout_s)
+    app.state.session_cache = SessionCache(settings.session_cache_s)
     app.state.live = LiveHub()
     app.state.recorder = RunRecorder(db)
     app.state.reports = Reports()

@@ -26,12 +26,12 @@ import time
 from collections import defaultdict, deque
 from concurrent.futures import Executor
 from dataclasses import dataclass
-from functools import partial
 from typing import AsyncIterator
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
 from fastapi import Depends, HTTPException, WebSocketException, status
+from starlette.concurrency import run_in_threadpool
 from starlette.requests import HTTPConnection
 from sqlalchemy import select
 from sqlalchemy.orm import Session, joinedload
@@ -40,7 +40,7 @@ from .db.models import ROLES, ApiToken, User, WebSession
 
 __all__ = [
     "ANY_ROLE", "CSRF_COOKIE", "CSRF_HEADER", "Principal", "Require", "RequireOnOwnThreads", "SESSION_COOKIE", "Throttle",
-    "DB", "authenticate", "create_user", "db_session", "hash_secret", "new_secret",
+    "DB", "authenticate", "create_user", "db_session", "hash_secret", "new_secret", "session_key", "signed_in",
 ]
 
 SESSION_COOKIE = "rehap_session"
@@ -104,6 +104,7 @@ class Principal:
     user_id: int | None = None
     session_id: int | None = None
     csrf_token: str | None = None
+    expires_s: float | None = None  # a session's end (wall clock); a token's, if it has one
 
 
 async def db_session(request: HTTPConnection) -> AsyncIterator[Session]:
@@ -141,7 +142,7 @@ def authenticate(request: HTTPConnection, db: Session) -> Principal | None:
         token = db.scalar(select(ApiToken).where(ApiToken.secret_hash == hash_secret(secret.strip())))
         if token is None or token.revoked or (token.expires_s is not None and token.expires_s < now):
             return None
-        return Principal(name=f"token:{token.name}", role=token.role, via="token")
+        return Principal(name=f"token:{token.name}", role=token.role, via="token", expires_s=token.expires_s)
     cookie = request.cookies.get(SESSION_COOKIE)
     if not cookie:
         return None
@@ -150,7 +151,36 @@ def authenticate(request: HTTPConnection, db: Session) -> Principal | None:
     if session is None or session.expires_s < now or session.user.disabled:
         return None
     return Principal(name=session.user.username, role=session.user.role, via="session", user_id=session.user_id,
-                     session_id=session.id, csrf_token=session.csrf_token)
+                     session_id=session.id, csrf_token=session.csrf_token, expires_s=session.expires_s)
+
+
+def session_key(request: HTTPConnection) -> str | None:
+    """The hash of the session cookie that authenticates this request (None: a Bearer header, or no cookie)."""
+    cookie = request.cookies.get(SESSION_COOKIE)
+    if not cookie or request.headers.get("authorization"):
+        return None
+    return hash_secret(cookie)
+
+
+def signed_in_cached(request: HTTPConnection) -> Principal | None:
+    """The principal of a session cookie read a moment ago (session_cache.py), or None: no I/O."""
+    key = session_key(request)
+    return request.app.state.session_cache.get(key) if key is not None else None
+
+
+def signed_in(request: HTTPConnection) -> Principal | None:
+    """:func:`authenticate`, with a session cookie's answer kept for a moment (session_cache.py);
+    it reads the database on a miss (a worker thread)."""
+    principal = signed_in_cached(request)
+    if principal is not None:
+        return principal
+    cache, key = request.app.state.session_cache, session_key(request)
+    generation, read_at = cache.generation(), time.monotonic()
+    with request.app.state.db.sessions() as db:  # its own short session: a WebSocket must not hold one
+        principal = authenticate(request, db)
+    if key is not None and principal is not None and principal.via == "session":
+        cache.put(key, principal, generation, read_at)
+    return principal
 
 
 class Require:
@@ -166,7 +196,19 @@ class Require:
     def __repr__(self) -> str:
         return f"Require({', '.join(sorted(self.roles))})"
 
-    def __call__(self, request: HTTPConnection) -> Principal:
+    async def __call__(self, request: HTTPConnection) -> Principal:
+        """On the event loop when the sign-in is cached (no worker thread to hand off to and back:
+        under load each hand-off waits for the GIL); read on a worker thread when it is not."""
+        principal = signed_in_cached(request)
+        if principal is None:
+            principal = await self.read(request)
+        return self.admit(request, principal)
+
+    async def read(self, request: HTTPConnection) -> Principal | None:
+        return await run_in_threadpool(signed_in, request)
+
+    def admit(self, request: HTTPConnection, principal: Principal | None) -> Principal:
+        """The principal, if it may do this request; else the refusal saying why."""
         websocket = request.scope["type"] == "websocket"
 
         def refuse(code: int, reason: str, **headers: str) -> Exception:
@@ -174,8 +216,6 @@ class Require:
                 return WebSocketException(code=4000 + code, reason=reason)
             return HTTPException(code, reason, headers=headers or None)
 
-        with request.app.state.db.sessions() as db:  # its own short session: a WebSocket must not hold one
-            principal = authenticate(request, db)
         if principal is None:
             raise refuse(status.HTTP_401_UNAUTHORIZED,
                          "not signed in: log in (POST /api/auth/login) or send Authorization: Bearer TOKEN",
@@ -194,16 +234,17 @@ class Require:
 
 
 class RequireOnOwnThreads(Require):
-    """:class:`Require`, checked on ``executor`` instead of the thread pool
-    that every sync endpoint shares: a route that must answer while that
-    pool is saturated (the e-stop) declares it and is ``async``."""
+    """:class:`Require`, whose database read (a sign-in not cached) runs on
+    ``executor`` instead of the thread pool that every sync endpoint shares:
+    a route that must answer while that pool is saturated (the e-stop)
+    declares it and is ``async``."""
 
     def __init__(self, executor: Executor, *roles: str) -> None:
         super().__init__(*roles)
         self.executor = executor
 
-    async def __call__(self, request: HTTPConnection) -> Principal:  # type: ignore[override]
-        return await asyncio.get_running_loop().run_in_executor(self.executor, partial(Require.__call__, self, request))
+    async def read(self, request: HTTPConnection) -> Principal | None:
+        return await asyncio.get_running_loop().run_in_executor(self.executor, signed_in, request)
 
 
 def _same_origin(request: HTTPConnection) -> bool:

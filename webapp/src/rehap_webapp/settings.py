@@ -43,6 +43,10 @@ class WebSettings(BaseSettings):
     # (browsers treat http://127.0.0.1 and http://localhost as secure contexts).
     cookie_secure: bool = True
     session_hours: float = Field(default=12.0, gt=0)
+    # A session cookie's sign-in, read from the database, is used for this long without reading it
+    # again (0: every request reads it). A logout here holds at once; a change made elsewhere
+    # (another instance's logout, a user disabled in the database) holds after at most this long.
+    session_cache_s: float = Field(default=2.0, ge=0, le=10)
     # Extra origins allowed for cookie-authenticated WebSockets (the app's own is always allowed).
     allowed_origins: list[str] = Field(default_factory=list)
     # Login throttling: this many failures for one user name or one client

@@ -92,12 +92,20 @@ def login(body: Login, request: Request, response: Response, db: Session = DB) -
     expires = now + settings.session_hours * 3600.0
     db.add(WebSession(secret_hash=hash_secret(secret), csrf_token=csrf, user_id=user.id, created_s=now, expires_s=expires))
     db.commit()
+    _forget_session_of(request)
     max_age = int(settings.session_hours * 3600)
     response.set_cookie(SESSION_COOKIE, secret, max_age=max_age, httponly=True, samesite="strict",
                         secure=settings.cookie_secure, path="/")
     response.set_cookie(CSRF_COOKIE, csrf, max_age=max_age, httponly=False, samesite="strict",
                         secure=settings.cookie_secure, path="/")
     return LoginReply(username=user.username, role=user.role, csrf_token=csrf, expires_s=expires)
+
+
+def _forget_session_of(request: Request) -> None:
+    """After the commit that ended it: a read begun before that commit is not kept either."""
+    cookie = request.cookies.get(SESSION_COOKIE)
+    if cookie:
+        request.app.state.session_cache.forget(hash_secret(cookie))
 
 
 def _end_session_of(request: Request, db: Session) -> None:
@@ -109,12 +117,14 @@ def _end_session_of(request: Request, db: Session) -> None:
 
 
 @router.post("/logout", status_code=status.HTTP_204_NO_CONTENT)
-def logout(response: Response, who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> None:
+def logout(request: Request, response: Response, who: Principal = Depends(Require(*ANY_ROLE)),
+           db: Session = DB) -> None:
     if who.session_id is not None:
         session = db.get(WebSession, who.session_id)
         if session is not None:
             db.delete(session)
             db.commit()
+        _forget_session_of(request)
     response.delete_cookie(SESSION_COOKIE, path="/")
     response.delete_cookie(CSRF_COOKIE, path="/")
 
