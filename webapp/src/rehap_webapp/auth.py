@@ -25,7 +25,7 @@ import threading
 import time
 from collections import defaultdict, deque
 from concurrent.futures import Executor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import AsyncIterator
 
 from argon2 import PasswordHasher
@@ -103,7 +103,7 @@ class Principal:
     via: str
     user_id: int | None = None
     session_id: int | None = None
-    csrf_token: str | None = None
+    csrf_token: str | None = field(default=None, repr=False)  # not in a traceback or a debug log
     expires_s: float | None = None  # a session's end (wall clock); a token's, if it has one
 
 

@@ -9,8 +9,11 @@ here for ``ttl_s`` and used instead.
 What it may not change:
 
 - A session ended by this webapp (logout, a new login on the same
-  cookie) opens nothing from that moment: it is forgotten when it ends,
-  and a read that was under way then is not kept (the generation below).
+  cookie) opens nothing from that moment: it is forgotten before its row
+  is deleted and again after the commit, and for ``ttl_s`` after a forget
+  its key is not kept (a tombstone), so a request in between reads the
+  database; a read that was under way as it ended is not kept either
+  (the generation below).
 - The expiry is checked on every use, as in the database.
 - A change made elsewhere (another webapp instance's logout, a user
   disabled in the database) holds here at most ``ttl_s`` later.
@@ -48,6 +51,7 @@ class SessionCache:
         self.ttl_s = ttl_s
         self.max_entries = max_entries
         self._entries: dict[str, _Entry] = {}
+        self._forgotten: dict[str, float] = {}  # key -> monotonic time of its last forget (tombstones)
         self._generation = 0  # moves on at every forget: a read begun before one is not kept
         self._lock = threading.Lock()
 
@@ -71,7 +75,8 @@ class SessionCache:
         """``principal`` as the database gave it (with its session's ``expires_s``); ``read_at``:
         ``time.monotonic()`` taken before the read, so an entry is never younger than its data."""
         with self._lock:
-            if generation != self._generation or self.ttl_s <= 0 or principal.expires_s is None:
+            if (generation != self._generation or self.ttl_s <= 0 or principal.expires_s is None
+                    or self._tombstoned(key)):
                 return
             if len(self._entries) >= self.max_entries:
                 self._drop_stale()
@@ -80,10 +85,19 @@ class SessionCache:
             self._entries[key] = _Entry(principal, principal.expires_s, read_at)
 
     def forget(self, key: str) -> None:
-        """The session ended here: from now on its cookie is read from the database (where it is gone)."""
+        """The session is ending here: its cookie is read from the database (where it is, or soon
+        is, gone) until ``ttl_s`` after the last forget. Call it before the delete and after the commit."""
+        now = time.monotonic()
         with self._lock:
             self._generation += 1
             self._entries.pop(key, None)
+            for old in [k for k, at in self._forgotten.items() if now - at >= self.ttl_s]:
+                del self._forgotten[old]
+            self._forgotten[key] = now
+
+    def _tombstoned(self, key: str) -> bool:
+        at = self._forgotten.get(key)
+        return at is not None and time.monotonic() - at < self.ttl_s
 
     def _drop_stale(self) -> None:
         now = time.monotonic()

@@ -102,28 +102,29 @@ def login(body: Login, request: Request, response: Response, db: Session = DB) -
 
 
 def _forget_session_of(request: Request) -> None:
-    """After the commit that ended it: a read begun before that commit is not kept either."""
+    """The session cache forgets the cookie's session (session_cache.py): before its delete and
+    again after the commit, so that no request in between is answered from the cache."""
     cookie = request.cookies.get(SESSION_COOKIE)
     if cookie:
         request.app.state.session_cache.forget(hash_secret(cookie))
 
 
 def _end_session_of(request: Request, db: Session) -> None:
-    """A login ends the session whose cookie it arrived with (whoever it was for): the browser
-    gets a new id, and the old one, which someone else may have seen or planted, opens nothing."""
+    """Deletes the session whose cookie the request came with (the caller commits, then calls
+    :func:`_forget_session_of`). At a login, whoever it was for: the browser gets a new id, and
+    the old one, which someone else may have seen or planted, opens nothing."""
     cookie = request.cookies.get(SESSION_COOKIE)
     if cookie:
+        _forget_session_of(request)
         db.execute(delete(WebSession).where(WebSession.secret_hash == hash_secret(cookie)))
 
 
 @router.post("/logout", status_code=status.HTTP_204_NO_CONTENT)
 def logout(request: Request, response: Response, who: Principal = Depends(Require(*ANY_ROLE)),
            db: Session = DB) -> None:
-    if who.session_id is not None:
-        session = db.get(WebSession, who.session_id)
-        if session is not None:
-            db.delete(session)
-            db.commit()
+    if who.via == "session":  # by the cookie, not the principal's session id: a cached principal may be old
+        _end_session_of(request, db)
+        db.commit()
         _forget_session_of(request)
     response.delete_cookie(SESSION_COOKIE, path="/")
     response.delete_cookie(CSRF_COOKIE, path="/")
