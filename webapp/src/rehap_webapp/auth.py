@@ -40,7 +40,7 @@ from .db.models import ROLES, ApiToken, User, WebSession
 
 __all__ = [
     "ANY_ROLE", "CSRF_COOKIE", "CSRF_HEADER", "Principal", "Require", "RequireOnOwnThreads", "SESSION_COOKIE", "Throttle",
-    "DB", "authenticate", "create_user", "db_session", "hash_secret", "new_secret", "session_key", "signed_in",
+    "DB", "authenticate", "create_user", "db_session", "hash_secret", "new_secret",
 ]
 
 SESSION_COOKIE = "rehap_session"
