@@ -189,11 +189,17 @@ def test_a_read_begun_before_a_session_ended_is_not_kept() -> None:
     assert cache.get("key") == PRINCIPAL
 
 
-def test_a_forgotten_key_is_neither_served_nor_kept_until_its_ttl_passes(monkeypatch) -> None:
-    """Between a forget before the delete and the commit, a read still finds the session: not kept."""
-    cache = SessionCache(ttl_s=2.0)
+@pytest.fixture
+def clocked(monkeypatch) -> tuple[SessionCache, list[float]]:
+    """A 2 s cache on a monotonic clock the test moves (``now[0]``)."""
     now = [1000.0]
     monkeypatch.setattr(time, "monotonic", lambda: now[0])
+    return SessionCache(ttl_s=2.0), now
+
+
+def test_a_forgotten_key_is_not_kept_until_its_ttl_passes(clocked) -> None:
+    """Between a forget before the delete and the commit, a read still finds the session: not kept."""
+    cache, now = clocked
     cache.put("key", PRINCIPAL, cache.generation(), read_at=now[0])
     cache.forget("key")
     cache.put("key", PRINCIPAL, cache.generation(), read_at=now[0])  # read after the forget, before the commit
@@ -203,10 +209,8 @@ def test_a_forgotten_key_is_neither_served_nor_kept_until_its_ttl_passes(monkeyp
     assert cache.get("key") == PRINCIPAL
 
 
-def test_an_entry_ages_out_after_its_ttl(monkeypatch) -> None:
-    cache = SessionCache(ttl_s=2.0)
-    now = [1000.0]
-    monkeypatch.setattr(time, "monotonic", lambda: now[0])
+def test_an_entry_ages_out_after_its_ttl(clocked) -> None:
+    cache, now = clocked
     cache.put("key", PRINCIPAL, cache.generation(), read_at=now[0])
     now[0] += 1.9
     assert cache.get("key") == PRINCIPAL
