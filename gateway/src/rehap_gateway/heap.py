@@ -9,7 +9,7 @@ live as long as the process anyway; only a reference cycle among them
 is never freed, and that is garbage the process would keep too.
 
 Why: under the 20-device benchmark the webapp ran a full collection every
-5-7 s, each 120-270 ms with the GIL held, so every request in flight
+4-7 s, each 110-274 ms with the GIL held, so every request in flight
 waited (API p99 ~200-450 ms); frozen, they took 11-32 ms (docs/SCALE.md).
 """
 
@@ -20,8 +20,7 @@ import gc
 __all__ = ["freeze_startup_heap"]
 
 
-def freeze_startup_heap() -> int:
-    """Collects what start-up left as garbage, then freezes the rest; returns how many objects were frozen."""
+def freeze_startup_heap() -> None:
+    """Collects what start-up left as garbage, then freezes the rest."""
     gc.collect()
     gc.freeze()
-    return gc.get_freeze_count()

@@ -169,11 +169,8 @@ def signed_in_cached(request: HTTPConnection) -> Principal | None:
 
 
 def signed_in(request: HTTPConnection) -> Principal | None:
-    """:func:`authenticate`, with a session cookie's answer kept for a moment (session_cache.py);
-    it reads the database on a miss (a worker thread)."""
-    principal = signed_in_cached(request)
-    if principal is not None:
-        return principal
+    """:func:`authenticate` from the database (a worker thread: after :func:`signed_in_cached`
+    missed), a session cookie's answer kept for a moment (session_cache.py)."""
     cache, key = request.app.state.session_cache, session_key(request)
     generation, read_at = cache.generation(), time.monotonic()
     with request.app.state.db.sessions() as db:  # its own short session: a WebSocket must not hold one

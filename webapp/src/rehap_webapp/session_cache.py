@@ -38,8 +38,7 @@ __all__ = ["SessionCache"]
 
 @dataclass(frozen=True)
 class _Entry:
-    principal: "Principal"
-    expires_s: float  # the session's own expiry (wall clock, as stored)
+    principal: "Principal"  # its expires_s: the session's own end (wall clock, as stored)
     read_at: float  # monotonic: when the database said so
 
 
@@ -61,7 +60,7 @@ class SessionCache:
             entry = self._entries.get(key)
             if entry is None:
                 return None
-            if time.monotonic() - entry.read_at >= self.ttl_s or entry.expires_s < time.time():
+            if time.monotonic() - entry.read_at >= self.ttl_s or entry.principal.expires_s < time.time():
                 del self._entries[key]
                 return None
             return entry.principal
@@ -82,7 +81,7 @@ class SessionCache:
                 self._drop_stale()
                 if len(self._entries) >= self.max_entries:
                     return  # full of fresh entries: read the database until some age out
-            self._entries[key] = _Entry(principal, principal.expires_s, read_at)
+            self._entries[key] = _Entry(principal, read_at)
 
     def forget(self, key: str) -> None:
         """The session is ending here: its cookie is read from the database (where it is, or soon
