@@ -13,6 +13,7 @@ it are skipped, saying so, when none is built.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import warnings
 
@@ -26,6 +27,7 @@ import time
 from pathlib import Path
 from typing import Any, Iterator
 
+import anyio
 import pytest
 from fastapi.testclient import TestClient
 
@@ -97,6 +99,20 @@ class Web:
         reply = self.client("admin").post("/api/auth/tokens", json={"name": name or f"sys-{role}", "role": role})
         assert reply.status_code == 201, reply.text
         return reply.json()["token"]
+
+    @contextlib.contextmanager
+    def shared_pool_taken(self) -> Iterator[None]:
+        """Every thread of AnyIO's shared worker pool taken (what a sync endpoint runs on) while inside."""
+        portal = self.anon.portal
+        limiter = portal.call(anyio.to_thread.current_default_thread_limiter)
+        borrowers = [object() for _ in range(int(limiter.total_tokens))]
+        for borrower in borrowers:
+            portal.call(limiter.acquire_on_behalf_of_nowait, borrower)
+        try:
+            yield
+        finally:
+            for borrower in borrowers:
+                portal.call(limiter.release_on_behalf_of, borrower)
 
     def close(self) -> None:
         for client in self._clients.values():

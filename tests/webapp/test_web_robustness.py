@@ -11,7 +11,6 @@ import re
 import time
 import typing
 
-import anyio
 import pytest
 from fastapi.routing import APIRoute, iter_route_contexts
 from fastapi.testclient import TestClient
@@ -143,21 +142,13 @@ def test_routine_reads_never_compile_and_the_size_is_capped(web, therapist, monk
 def test_e_stop_answers_while_every_thread_of_the_shared_pool_is_taken(web) -> None:
     token = web.token("observer")
     auth = {"Authorization": f"Bearer {token}"}
-    portal = web.anon.portal
-    limiter = portal.call(anyio.to_thread.current_default_thread_limiter)
-    borrowers = [object() for _ in range(int(limiter.total_tokens))]
-    for borrower in borrowers:
-        portal.call(limiter.acquire_on_behalf_of_nowait, borrower)
-    try:
+    with web.shared_pool_taken():
         started = time.monotonic()
         reply = web.anon.post("/api/devices/rig-1/estop", headers=auth)
         # no Zenoh in this app: the e-stop still authenticates and answers, off the exhausted pool
         assert reply.status_code == 503 and "Zenoh" in reply.json()["detail"]
         assert time.monotonic() - started < 2.0
         assert web.anon.post("/api/devices/rig-1/estop").status_code == 401  # still authenticated
-    finally:
-        for borrower in borrowers:
-            portal.call(limiter.release_on_behalf_of, borrower)
     assert web.anon.get("/api/patients", headers=auth).status_code == 200
 
 

@@ -33,6 +33,7 @@ from .routers import teach as teach_router
 from .session_cache import SessionCache
 from .settings import WebSettings
 from .teach import TeachServer
+from .threads import on_worker_thread
 from .timing import ServerTiming
 
 __all__ = ["create_app"]
@@ -97,6 +98,7 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
     console = _ConsolePage(resources.files("rehap_webapp") / "static")
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
+    @on_worker_thread
     def home() -> HTMLResponse:
         page = console.html()
         if page is None:

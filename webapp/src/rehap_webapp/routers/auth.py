@@ -15,6 +15,7 @@ from ..auth import (
 )
 from ..db.models import ApiToken, WebSession
 from ..errors import ApiError
+from ..threads import on_worker_thread
 
 router = APIRouter(prefix="/api/auth", tags=["auth"])
 
@@ -69,6 +70,7 @@ ADDRESS_FAILURES_PER_USER_LIMIT = 10
 
 
 @router.post("/login", response_model=LoginReply)
+@on_worker_thread
 def login(body: Login, request: Request, response: Response, db: Session = DB) -> LoginReply:
     settings = request.app.state.settings
     throttle = request.app.state.throttle
@@ -120,6 +122,7 @@ def _end_session_of(request: Request, db: Session) -> None:
 
 
 @router.post("/logout", status_code=status.HTTP_204_NO_CONTENT)
+@on_worker_thread
 def logout(request: Request, response: Response, who: Principal = Depends(Require(*ANY_ROLE)),
            db: Session = DB) -> None:
     if who.via == "session":  # by the cookie, not the principal's session id: a cached principal may be old
@@ -131,11 +134,13 @@ def logout(request: Request, response: Response, who: Principal = Depends(Requir
 
 
 @router.get("/me", response_model=Me)
+@on_worker_thread
 def me(who: Principal = Depends(Require(*ANY_ROLE))) -> Me:
     return Me(name=who.name, role=who.role, via=who.via)  # type: ignore[arg-type]
 
 
 @router.post("/tokens", response_model=IssuedToken, status_code=status.HTTP_201_CREATED)
+@on_worker_thread
 def issue_token(body: TokenRequest, who: Principal = Depends(Require("admin")),
                 db: Session = DB) -> IssuedToken:
     if db.scalar(select(ApiToken).where(ApiToken.name == body.name)) is not None:
@@ -150,11 +155,13 @@ def issue_token(body: TokenRequest, who: Principal = Depends(Require("admin")),
 
 
 @router.get("/tokens", response_model=list[TokenInfo])
+@on_worker_thread
 def list_tokens(_who: Principal = Depends(Require("admin")), db: Session = DB) -> list[dict]:
     return [_info(t) for t in db.scalars(select(ApiToken).order_by(ApiToken.id))]
 
 
 @router.delete("/tokens/{token_id}", status_code=status.HTTP_204_NO_CONTENT)
+@on_worker_thread
 def revoke_token(token_id: int, _who: Principal = Depends(Require("admin")), db: Session = DB) -> None:
     token = db.get(ApiToken, token_id)
     if token is None:

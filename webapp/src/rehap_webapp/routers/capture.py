@@ -36,6 +36,7 @@ from ..auth import ANY_ROLE, Principal, Require, DB
 from ..control import hub_of, send
 from ..db.models import AuditEntry, Run
 from ..errors import ApiError, refusal_error, routine_errors
+from ..threads import commander, on_command_thread, on_worker_thread
 from .devices import _device_id
 from .patients import get_patient, patient_limits
 
@@ -86,7 +87,8 @@ def discomfort(request: Request, db: Session, who: Principal, device_id: str, ru
 
 
 @router.post("/api/devices/{device_id}/jog")
-def jog(device_id: str, body: JogIn, request: Request, who: Principal = Depends(Require("therapist")),
+@on_command_thread
+def jog(device_id: str, body: JogIn, request: Request, who: Principal = Depends(commander("therapist")),
         db: Session = DB) -> dict[str, Any]:
     """Moves towards the targets (absent = keep that link); starts a jog if none runs."""
     device_id = _device_id(device_id)
@@ -101,7 +103,8 @@ def jog(device_id: str, body: JogIn, request: Request, who: Principal = Depends(
 
 
 @router.post("/api/devices/{device_id}/jog/keepalive")
-def jog_keepalive(device_id: str, request: Request, who: Principal = Depends(Require("therapist")),
+@on_command_thread
+def jog_keepalive(device_id: str, request: Request, who: Principal = Depends(commander("therapist")),
                   db: Session = DB) -> dict[str, Any]:
     device_id = _device_id(device_id)
     command = JogKeepalive(issued_by=who.name)
@@ -115,13 +118,15 @@ def jog_keepalive(device_id: str, request: Request, who: Principal = Depends(Req
 
 
 @router.post("/api/devices/{device_id}/discomfort")
-def device_discomfort(device_id: str, request: Request, who: Principal = Depends(Require(*ANY_ROLE)),
+@on_command_thread
+def device_discomfort(device_id: str, request: Request, who: Principal = Depends(commander(*ANY_ROLE)),
                       db: Session = DB) -> dict[str, Any]:
     """The patient's stop: the device backs off and holds. Any signed-in user may press it."""
     return discomfort(request, db, who, _device_id(device_id), None)
 
 
 @router.get("/api/patients/{patient_id}/discomfort")
+@on_worker_thread
 def patient_discomfort(patient_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
                        db: Session = DB) -> list[dict[str, Any]]:
     """Every discomfort reported during this patient's runs, newest first, with the angles."""
@@ -133,6 +138,7 @@ def patient_discomfort(patient_id: int, _who: Principal = Depends(Require(*ANY_R
 
 
 @router.post("/api/capture/line")
+@on_worker_thread
 def capture_line(body: LineIn, _who: Principal = Depends(Require(*ANY_ROLE)),
                  db: Session = DB) -> dict[str, Any]:
     """The ``t`` line to the captured pose, as fast as the patient's speed limits allow."""

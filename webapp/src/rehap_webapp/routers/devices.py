@@ -24,6 +24,7 @@ from ..control import hub_of
 from ..db.models import Run
 from ..errors import ApiError, refusal_error
 from ..gateways import DeviceView
+from ..threads import commander, on_command_thread, on_worker_thread
 from .patients import get_patient, patient_limits
 from .routines import compile_text, get_version
 from .runs import RunOut, run_out
@@ -91,6 +92,7 @@ def _present(request: Request, device_id: str) -> DeviceView:
 
 
 @router.get("", response_model=list[DeviceOut])
+@on_worker_thread
 def list_devices(request: Request, _who: Principal = Depends(Require(*ANY_ROLE)),
                  db: Session = DB) -> list[DeviceOut]:
     views = hub_of(request).views()
@@ -99,6 +101,7 @@ def list_devices(request: Request, _who: Principal = Depends(Require(*ANY_ROLE))
 
 
 @router.get("/{device_id}", response_model=DeviceOut)
+@on_worker_thread
 def read_device(device_id: str, request: Request, _who: Principal = Depends(Require(*ANY_ROLE)),
                 db: Session = DB) -> DeviceOut:
     view = _present(request, device_id)
@@ -106,7 +109,8 @@ def read_device(device_id: str, request: Request, _who: Principal = Depends(Requ
 
 
 @router.post("/{device_id}/runs", response_model=RunOut, status_code=status.HTTP_201_CREATED)
-def start_run(device_id: str, body: RunStart, request: Request, who: Principal = Depends(Require("therapist")),
+@on_command_thread
+def start_run(device_id: str, body: RunStart, request: Request, who: Principal = Depends(commander("therapist")),
               db: Session = DB) -> RunOut:
     """Runs a routine version for a patient, with the patient's limits (the gateway compiles it again).
 

@@ -22,6 +22,7 @@ from ..auth import ANY_ROLE, Principal, Require, DB
 from ..capacity import assess
 from ..db.models import Patient, Run
 from ..errors import ApiError
+from ..threads import on_worker_thread
 
 router = APIRouter(prefix="/api/patients", tags=["patients"])
 
@@ -74,11 +75,13 @@ def get_patient(db: Session, patient_id: int) -> Patient:
 
 
 @router.get("", response_model=list[PatientOut])
+@on_worker_thread
 def list_patients(_who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> list[PatientOut]:
     return [out(p) for p in db.scalars(select(Patient).order_by(Patient.id))]
 
 
 @router.post("", response_model=PatientOut, status_code=status.HTTP_201_CREATED)
+@on_worker_thread
 def create_patient(body: PatientIn, _who: Principal = Depends(Require("therapist")),
                    db: Session = DB) -> PatientOut:
     _checked(body)
@@ -91,12 +94,14 @@ def create_patient(body: PatientIn, _who: Principal = Depends(Require("therapist
 
 
 @router.get("/{patient_id}", response_model=PatientOut)
+@on_worker_thread
 def read_patient(patient_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
                  db: Session = DB) -> PatientOut:
     return out(get_patient(db, patient_id))
 
 
 @router.put("/{patient_id}", response_model=PatientOut)
+@on_worker_thread
 def update_patient(patient_id: int, body: PatientIn, _who: Principal = Depends(Require("therapist")),
                    db: Session = DB) -> PatientOut:
     patient = get_patient(db, patient_id)
@@ -110,6 +115,7 @@ def update_patient(patient_id: int, body: PatientIn, _who: Principal = Depends(R
 
 
 @router.delete("/{patient_id}", status_code=status.HTTP_204_NO_CONTENT)
+@on_worker_thread
 def delete_patient(patient_id: int, _who: Principal = Depends(Require("therapist")),
                    db: Session = DB) -> None:
     patient = get_patient(db, patient_id)

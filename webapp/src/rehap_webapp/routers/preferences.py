@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 from ..auth import ANY_ROLE, Principal, Require, DB
 from ..db.models import User
 from ..errors import ApiError
+from ..threads import on_worker_thread
 
 router = APIRouter(prefix="/api/auth/me", tags=["auth"])
 
@@ -26,6 +27,7 @@ class Preferences(BaseModel):
 
 
 @router.get("/preferences", response_model=Preferences)
+@on_worker_thread
 def read_preferences(who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> Preferences:
     user = db.get(User, who.user_id) if who.user_id is not None else None
     language = user.language if user is not None and user.language in LANGUAGES else "en"
@@ -33,6 +35,7 @@ def read_preferences(who: Principal = Depends(Require(*ANY_ROLE)), db: Session =
 
 
 @router.put("/preferences", response_model=Preferences)
+@on_worker_thread
 def save_preferences(body: Preferences, who: Principal = Depends(Require(*ANY_ROLE)),
                      db: Session = DB) -> Preferences:
     user = db.get(User, who.user_id) if who.user_id is not None else None

@@ -21,6 +21,7 @@ from rehap_routines import ENVELOPE, CompiledRoutine, Limits, RoutineError, chec
 from ..auth import ANY_ROLE, Principal, Require, DB
 from ..db.models import Routine, RoutineVersion, Run
 from ..errors import ApiError, routine_errors
+from ..threads import on_worker_thread
 from .patients import get_patient, patient_limits
 
 router = APIRouter(prefix="/api/routines", tags=["routines"])
@@ -151,6 +152,7 @@ def _name_taken(db: Session, name: str, other_than: int | None = None) -> None:
 
 
 @router.post("/check", response_model=CheckOut)
+@on_worker_thread
 def check_text(body: CheckIn, _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> CheckOut:
     """Checks unsaved text; errors are in the answer (200), not an error status."""
     limits, against = ENVELOPE, "the device envelope"
@@ -164,11 +166,13 @@ def check_text(body: CheckIn, _who: Principal = Depends(Require(*ANY_ROLE)), db:
 
 
 @router.get("", response_model=list[RoutineOut])
+@on_worker_thread
 def list_routines(_who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> list[RoutineOut]:
     return [_out(r, db) for r in db.scalars(select(Routine).order_by(Routine.id))]
 
 
 @router.post("", response_model=RoutineOut, status_code=status.HTTP_201_CREATED)
+@on_worker_thread
 def create_routine(body: RoutineIn, who: Principal = Depends(Require("therapist")),
                    db: Session = DB) -> RoutineOut:
     compiled = compile_text(body.text)
@@ -187,12 +191,14 @@ def create_routine(body: RoutineIn, who: Principal = Depends(Require("therapist"
 
 
 @router.get("/{routine_id}", response_model=RoutineOut)
+@on_worker_thread
 def read_routine(routine_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
                  db: Session = DB) -> RoutineOut:
     return _out(get_routine(db, routine_id), db)
 
 
 @router.put("/{routine_id}", response_model=RoutineOut)
+@on_worker_thread
 def save_routine(routine_id: int, body: RoutineUpdate, who: Principal = Depends(Require("therapist")),
                  db: Session = DB) -> RoutineOut:
     """Saves a new version (the previous ones are kept)."""
@@ -216,18 +222,21 @@ def save_routine(routine_id: int, body: RoutineUpdate, who: Principal = Depends(
 
 
 @router.get("/{routine_id}/versions", response_model=list[VersionOut])
+@on_worker_thread
 def list_versions(routine_id: int, _who: Principal = Depends(Require(*ANY_ROLE)),
                   db: Session = DB) -> list[VersionOut]:
     return [_version_out(v) for v in get_routine(db, routine_id).versions]
 
 
 @router.get("/{routine_id}/versions/{version}", response_model=VersionOut)
+@on_worker_thread
 def read_version(routine_id: int, version: int, _who: Principal = Depends(Require(*ANY_ROLE)),
                  db: Session = DB) -> VersionOut:
     return _version_out(get_version(db, routine_id, version))
 
 
 @router.delete("/{routine_id}", status_code=status.HTTP_204_NO_CONTENT)
+@on_worker_thread
 def delete_routine(routine_id: int, _who: Principal = Depends(Require("therapist")),
                    db: Session = DB) -> None:
     routine = get_routine(db, routine_id)

@@ -22,6 +22,7 @@ from ..db.models import Patient, Routine, Run
 from ..errors import ApiError
 from ..fhir import run_bundle
 from ..report import TELEMETRY_COLUMNS, telemetry_rows
+from ..threads import commander, on_command_thread, on_worker_thread
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
@@ -67,6 +68,7 @@ def _timestamp(text: str | None, name: str) -> float | None:
 
 
 @router.get("", response_model=list[RunOut])
+@on_worker_thread
 def list_runs(patient_id: int | None = None, device_id: str | None = Query(default=None, max_length=64),
               since: str | None = Query(default=None, description="ISO 8601: runs started at or after"),
               until: str | None = Query(default=None, description="ISO 8601: runs started before"),
@@ -86,6 +88,7 @@ def list_runs(patient_id: int | None = None, device_id: str | None = Query(defau
 
 
 @router.get("/{run_id}", response_model=RunOut)
+@on_worker_thread
 def read_run(run_id: int, _who: Principal = Depends(Require(*ANY_ROLE)), db: Session = DB) -> RunOut:
     return run_out(get_run(db, run_id))
 
@@ -108,25 +111,29 @@ def _control(request: Request, db: Session, who: Principal, run_id: int, kind: A
 
 
 @router.post("/{run_id}/hold", response_model=RunOut)
-def hold(run_id: int, request: Request, who: Principal = Depends(Require("therapist")),
+@on_command_thread
+def hold(run_id: int, request: Request, who: Principal = Depends(commander("therapist")),
          db: Session = DB) -> RunOut:
     return _control(request, db, who, run_id, Hold)
 
 
 @router.post("/{run_id}/resume", response_model=RunOut)
-def resume(run_id: int, request: Request, who: Principal = Depends(Require("therapist")),
+@on_command_thread
+def resume(run_id: int, request: Request, who: Principal = Depends(commander("therapist")),
            db: Session = DB) -> RunOut:
     return _control(request, db, who, run_id, Resume)
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut)
-def cancel(run_id: int, request: Request, who: Principal = Depends(Require("therapist")),
+@on_command_thread
+def cancel(run_id: int, request: Request, who: Principal = Depends(commander("therapist")),
            db: Session = DB) -> RunOut:
     return _control(request, db, who, run_id, Cancel)
 
 
 @router.post("/{run_id}/discomfort")
-def run_discomfort(run_id: int, request: Request, who: Principal = Depends(Require(*ANY_ROLE)),
+@on_command_thread
+def run_discomfort(run_id: int, request: Request, who: Principal = Depends(commander(*ANY_ROLE)),
                    db: Session = DB) -> dict[str, Any]:
     """The patient's "stop, it hurts": the device backs off and holds. Any signed-in user may
     press it (a patient's discomfort must always be reportable); audited with the angles."""
@@ -137,6 +144,7 @@ def run_discomfort(run_id: int, request: Request, who: Principal = Depends(Requi
 
 
 @router.get("/{run_id}/telemetry", response_model=None)
+@on_worker_thread
 def telemetry(run_id: int, format: Literal["json", "csv"] = "json",
               max_points: int | None = Query(default=None, ge=2, le=1_000_000,
                                              description="decimate to about this many rows (default: every state)"),
@@ -158,6 +166,7 @@ def telemetry(run_id: int, format: Literal["json", "csv"] = "json",
 
 
 @router.get("/{run_id}/report")
+@on_worker_thread
 def run_report(run_id: int, request: Request, _who: Principal = Depends(Require(*ANY_ROLE)),
                db: Session = DB) -> dict[str, Any]:
     """Repetitions, range of motion reached and tracking error per link, faults, duration."""
@@ -165,6 +174,7 @@ def run_report(run_id: int, request: Request, _who: Principal = Depends(Require(
 
 
 @router.get("/{run_id}/fhir")
+@on_worker_thread
 def run_fhir(run_id: int, request: Request, _who: Principal = Depends(Require(*ANY_ROLE)),
              db: Session = DB) -> Response:
     """The run as an HL7 FHIR R4 Bundle (Patient, Device, Procedure, Observations)."""

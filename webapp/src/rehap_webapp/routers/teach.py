@@ -27,6 +27,7 @@ from ..capacity import link_lengths
 from ..errors import ApiError
 from ..teach import TeachPatient, TeachServer, TeachView
 from ..teach.proxy import proxy_http, proxy_websocket
+from ..threads import on_worker_thread
 from .patients import get_patient, patient_limits
 
 router = APIRouter(tags=["teach"])
@@ -199,11 +200,13 @@ def _ws_view(websocket: WebSocket, who: Principal, view_id: str) -> str:
 
 
 @router.get("/teach", include_in_schema=False)
+@on_worker_thread
 def teach_root(_who: Principal = Depends(THERAPIST)) -> Response:
     return RedirectResponse("/teach/", status_code=status.HTTP_307_TEMPORARY_REDIRECT)
 
 
 @router.get("/teach/v/{view_id}", include_in_schema=False)
+@on_worker_thread
 def teach_view_root(view_id: str, _who: Principal = Depends(THERAPIST)) -> Response:
     return RedirectResponse(f"/teach/v/{view_id}/", status_code=status.HTTP_307_TEMPORARY_REDIRECT)
 
