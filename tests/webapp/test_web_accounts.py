@@ -85,6 +85,18 @@ def test_logout_ends_the_session(web) -> None:
     assert replay.get("/api/auth/me").status_code == 401  # the old cookie is dead server-side
 
 
+def test_a_logout_signed_in_by_a_token_ends_the_session_of_its_cookie_too(web) -> None:
+    client = TestClient(web.app, base_url="https://testserver")
+    assert client.post("/api/auth/login", json={"username": "observer", "password": PASSWORDS["observer"]}).status_code == 200
+    cookie = client.cookies.get("rehap_session")
+    token = web.token("observer")
+    assert client.post("/api/auth/logout", headers={"Authorization": f"Bearer {token}"}).status_code == 204
+    replay = TestClient(web.app, base_url="https://testserver", cookies={"rehap_session": cookie})
+    assert replay.get("/api/auth/me").status_code == 401
+    bearer = TestClient(web.app, base_url="https://testserver", headers={"Authorization": f"Bearer {token}"})
+    assert bearer.get("/api/auth/me").status_code == 200  # a token is revoked by DELETE /api/auth/tokens/{id}
+
+
 def test_an_admin_issues_tokens_shown_once_and_revocable(web) -> None:
     admin = web.client("admin")
     issued = admin.post("/api/auth/tokens", json={"name": "clinic-emr", "role": "observer", "expires_days": 30})

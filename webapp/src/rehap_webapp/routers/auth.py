@@ -125,10 +125,11 @@ def _end_session_of(request: Request, db: Session) -> None:
 @on_worker_thread
 def logout(request: Request, response: Response, who: Principal = Depends(Require(*ANY_ROLE)),
            db: Session = DB) -> None:
-    if who.via == "session":  # by the cookie, not the principal's session id: a cached principal may be old
-        _end_session_of(request, db)
-        db.commit()
-        _forget_session_of(request)
+    # By the cookie, not the principal's session id (a cached principal may be old), and whatever
+    # signed the request in: one sent with a token and a cookie ends the cookie's session too.
+    _end_session_of(request, db)
+    db.commit()
+    _forget_session_of(request)
     response.delete_cookie(SESSION_COOKIE, path="/")
     response.delete_cookie(CSRF_COOKIE, path="/")
 
