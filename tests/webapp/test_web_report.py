@@ -42,7 +42,7 @@ def _new_run(db: Database, state: str = "running") -> Run:
     return run
 
 
-def _store(db: Database, run_id: int, records: list[dict]) -> None:
+def _store(db: Database, run_id: int, records: list[dict]) -> list[dict]:
     rows = []
     for record in records:
         if record["topic"] == "state":
@@ -57,6 +57,7 @@ def _store(db: Database, run_id: int, records: list[dict]) -> None:
     if rows:
         with db.transaction() as session:
             session.execute(insert(RunRecord), rows)
+    return rows
 
 
 angle = st.floats(-30, 120, allow_nan=False).map(lambda a: round(a / 0.09) * 0.09)  # the encoders' resolution
@@ -182,6 +183,19 @@ def test_an_ended_runs_report_is_kept_until_a_record_arrives_and_the_oldest_goes
         assert (run.id, run.created_s) not in reports._kept and len(reports._kept) == 2  # the oldest went
 
 
+def _assert_asked_is_defined(db: Database, reports: Reports, run: Run, stored: list[dict]) -> None:
+    """The report ``reports`` gives now is its definition over the ``stored`` records."""
+    with db.sessions() as session:
+        got = reports.report(session, session.get(Run, run.id))
+    want = _defined(stored)
+    for link in ("femur", "tibia"):
+        for name, value in want["links"][link].items():
+            assert got["links"][link][name] == pytest.approx(value, abs=2e-4), (link, name)
+    assert (got["repetitions"], got["records"]) == (want["repetitions"], want["records"])
+    assert [f["seq"] for f in got["faults"]] == want["faults"]
+    assert (got["duration_s"], got["executed_s"]) == (want["duration_s"], want["executed_s"])
+
+
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(records=run_records(), data=st.data())
 def test_a_running_runs_report_asked_as_its_records_arrive_is_its_definition_over_those_stored(db, records, data) -> None:
@@ -196,15 +210,57 @@ def test_a_running_runs_report_asked_as_its_records_arrive_is_its_definition_ove
     for batch in batches:
         _store(db, run.id, batch)
         stored = sorted(stored + batch, key=lambda r: r["seq"])
-        with db.sessions() as session:
-            got = reports.report(session, session.get(Run, run.id))
-        want = _defined(stored)
-        for link in ("femur", "tibia"):
-            for name, value in want["links"][link].items():
-                assert got["links"][link][name] == pytest.approx(value, abs=2e-4), (link, name)
-        assert (got["repetitions"], got["records"]) == (want["repetitions"], want["records"])
-        assert [f["seq"] for f in got["faults"]] == want["faults"]
-        assert (got["duration_s"], got["executed_s"]) == (want["duration_s"], want["executed_s"])
+        _assert_asked_is_defined(db, reports, run, stored)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(records=run_records(), data=st.data())
+def test_a_tally_fed_the_records_as_the_recorder_stores_them_is_the_one_read_back(db, records, data) -> None:
+    """Reports.stored (the recorder's rows once committed, asked or not in between): each ask is the
+    definition over what is stored, and a tally the rows continued is the one read from the database."""
+    cuts = sorted(data.draw(st.lists(st.integers(0, len(records)), max_size=6)))
+    batches = [records[a:b] for a, b in zip([0, *cuts], [*cuts, len(records)])]
+    if data.draw(st.booleans()):
+        batches = data.draw(st.permutations(batches))
+    run, reports, stored = _new_run(db), Reports(), []
+    key = (run.id, run.created_s)
+    for batch in batches:
+        kept = reports._kept.get(key)
+        rows = _store(db, run.id, batch)
+        reports.stored(run.id, rows)
+        stored = sorted(stored + batch, key=lambda r: r["seq"])
+        if kept is not None and rows and all(r["seq"] == kept.tally.through_seq + 1 + i for i, r in enumerate(rows)):
+            fed = reports._kept[key].tally
+            seqs = [r["seq"] for r in stored]
+            with db.sessions() as session:
+                read = _extend_tally(session, run.id, None, fed.records, seqs[0], fed.through_seq)
+            assert (fed.through_seq, fed.records, fed.holes) == (rows[-1]["seq"], read.records, read.holes)
+            for name, link in fed.links.items():
+                other = read.links[name]
+                assert (link.count, link.lo, link.hi, link.worst, link.turns) == (
+                    other.count, other.lo, other.hi, other.worst, other.turns), name
+                assert link.squares == pytest.approx(other.squares, rel=1e-9, abs=1e-9)
+        if data.draw(st.booleans()) or batch is batches[-1]:
+            _assert_asked_is_defined(db, reports, run, stored)
+
+
+def test_records_stored_after_an_ask_extend_its_tally_and_others_are_left_to_the_next_ask(db) -> None:
+    run, reports = _new_run(db), Reports()
+    key = (run.id, run.created_s)
+    reports.stored(run.id, _store(db, run.id, _states(0, 50)))  # nothing kept yet: nothing to extend
+    assert key not in reports._kept
+    with db.sessions() as session:
+        reports.report(session, session.get(Run, run.id))
+    assert reports._kept[key].tally.through_seq == 49
+    reports.stored(run.id, _store(db, run.id, _states(50, 70)))
+    fed = reports._kept[key].tally
+    assert (fed.through_seq, fed.records, fed.links["femur"].count) == (119, 120, 120)
+    reports.stored(run.id, _store(db, run.id, _states(120, 1) + _states(122, 3)))  # 121 missing among them
+    reports.stored(run.id, _store(db, run.id, _states(130, 5)))  # not the next one (125..129 missing)
+    assert reports._kept[key].tally is fed
+    with db.sessions() as session:
+        got = reports.report(session, session.get(Run, run.id))
+    assert got["records"]["holes"] == [[121, 121], [125, 129]] and got["records"]["count"] == 129
 
 
 @settings(max_examples=500, deadline=None)

@@ -77,6 +77,7 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
     app.state.live = LiveHub()
     app.state.recorder = RunRecorder(db)
     app.state.reports = Reports()
+    app.state.recorder.on_stored = app.state.reports.stored
     app.state.hub = DeviceHub(zenoh) if zenoh is not None and settings.zenoh_enabled else None
     if app.state.hub is not None:
         app.state.recorder.tap = app.state.hub.tap  # the recorder's feed is the device's one subscription

@@ -139,6 +139,8 @@ class RunRecorder:
         self._last_batch: list[Any] = []
         #: per device, the latest job seen live that no run of ours is for (flagged in /api/devices)
         self.unknown_jobs: dict[str, str] = {}
+        #: on_stored(run_id, rows): each run's records once committed, in seq order (the reports' tallies)
+        self.on_stored: Callable[[int, list[dict[str, Any]]], None] | None = None
         self.reconcile_min_age_s = 30.0  # younger runs are left to their start command
 
     def start(self) -> None:
@@ -411,5 +413,14 @@ class RunRecorder:
                 if key in self._jobs:
                     self._jobs[key].last_seq = seq
         self.written += len(rows)
+        if self.on_stored is not None and rows:
+            by_run: dict[int, list[dict[str, Any]]] = {}
+            for row in rows:  # in seq order, as sorted above
+                by_run.setdefault(row["run_id"], []).append(row)
+            try:
+                for run_id, stored in by_run.items():
+                    self.on_stored(run_id, stored)
+            except Exception:  # committed already: a retry would store them twice
+                log.exception("after storing run records: on_stored failed")
         if gap_runs:
             log.warning("the gateway could no longer give records %s", json.dumps(gap_runs))

@@ -261,7 +261,37 @@ class Reports:
     def __init__(self, size: int = 512) -> None:
         self.size = size
         self._kept: OrderedDict[tuple[int, float], _Kept] = OrderedDict()
-        self._lock = threading.Lock()  # endpoints run on worker threads
+        self._key_of: dict[int, tuple[int, float]] = {}  # run id -> its key in _kept
+        self._lock = threading.Lock()  # endpoints run on worker threads, the recorder on its own
+
+    def stored(self, run_id: int, rows: list[dict[str, Any]]) -> None:
+        """Records of a run just committed (the recorder's rows, in seq order). A kept tally they
+        continue (the first is the one after its last, and none is missing between them) takes
+        them in, so the run panel's next ask reads none of them again: the recorder has them in
+        hand, a report read them back from the database. Anything else is left to the next ask."""
+        with self._lock:
+            key = self._key_of.get(run_id)
+            kept = self._kept.get(key) if key is not None else None
+            if kept is None or not rows:
+                return
+            tally = kept.tally
+            if any(row["seq"] != tally.through_seq + 1 + i for i, row in enumerate(rows)):
+                return
+            running = [row for row in rows if row["topic"] == "state" and row["device_state"] == "running"]
+            columns = [(f"{name}_reference_deg", f"{name}_position_deg") for name in _LINKS]
+            if any(row[column] is None for row in running for pair in columns for column in pair):
+                return  # the database's aggregates leave a NULL out: left to them
+            links = {name: dataclasses.replace(link, turns=list(link.turns)) for name, link in tally.links.items()}
+            for link, (reference, position) in zip(links.values(), columns):
+                link.count += len(running)
+                for row in running:
+                    error = row[reference] - row[position]
+                    link.lo, link.hi = min(link.lo, row[position]), max(link.hi, row[position])
+                    link.squares += error * error
+                    link.worst = max(link.worst, abs(error))
+                link.add_positions(row[position] for row in running)
+            self._kept[key] = _Kept(kept.signature, None, _Tally(rows[-1]["seq"], tally.records + len(rows), links,
+                                                                 tally.holes))
 
     def report(self, db: Session, run: Run) -> dict[str, Any]:
         count, first, last = db.execute(select(func.count(), func.min(RunRecord.seq), func.max(RunRecord.seq))
@@ -283,8 +313,11 @@ class Reports:
                         tally.through_seq, tally.records):  # never an older one
                     self._kept[key] = _Kept(signature, figures if ended else None, tally)
                     self._kept.move_to_end(key)
+                    self._key_of[run.id] = key
                 while len(self._kept) > self.size:
-                    self._kept.popitem(last=False)
+                    gone, _ = self._kept.popitem(last=False)
+                    if self._key_of.get(gone[0]) == gone:
+                        del self._key_of[gone[0]]
         figures = copy.deepcopy(figures)  # the caller may change what it is given
         return {
             "run_id": run.id, "job_id": run.job_id, "device_id": run.device_id, "patient_id": run.patient_id,
