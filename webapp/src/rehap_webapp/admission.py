@@ -13,10 +13,10 @@ Fewer requests admitted than the pool has connections breaks the cycle: a
 connection is always free or held by a thread that is running, so a worker
 that waits for one gets it. (Since threads.py the answers are checked on the
 event loop, so that cycle no longer forms; the door still keeps the e-stop's
-connections free and a burst of requests from queuing for connections.) The wait here is an ``asyncio.Semaphore`` (no
+connections free for HTTP and a burst of requests from queuing for connections.) The wait here is an ``asyncio.Semaphore`` (no
 thread, no connection); WebSockets (no response to validate), pages outside
-``/api/`` and the e-stop (its own threads, and it must never queue behind
-anything) are not counted.
+``/api/`` and the stops (the e-stop, hold, cancel and discomfort: threads of
+their own, and they must never queue behind anything) are not counted.
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ from typing import Any
 
 __all__ = ["Admission", "admission_limit"]
 
-_NOT_COUNTED = re.compile(r"^/api/devices/[^/]+/estop$")
+# The stops: the e-stop, and hold, cancel and discomfort (threads.STOPS); each on threads of its own
+_NOT_COUNTED = re.compile(r"^/api/devices/[^/]+/(estop|discomfort)$|^/api/runs/[^/]+/(hold|cancel|discomfort)$")
 
 
 def admission_limit(connections: int | None, reserved: int) -> int | None:

@@ -18,6 +18,7 @@ and need no CSRF token (a browser never adds that header by itself).
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import hashlib
 import hmac
 import secrets
@@ -241,7 +242,8 @@ class RequireOnOwnThreads(Require):
         self.executor = executor
 
     async def read(self, request: HTTPConnection) -> Principal | None:
-        return await asyncio.get_running_loop().run_in_executor(self.executor, signed_in, request)
+        context = contextvars.copy_context()  # as run_in_threadpool does: tracing and logging see the request
+        return await asyncio.get_running_loop().run_in_executor(self.executor, context.run, signed_in, request)
 
 
 def _same_origin(request: HTTPConnection) -> bool:

@@ -8,21 +8,25 @@ endpoint ``async`` for FastAPI, run its sync body on a thread and let FastAPI ch
 the answer on the event loop, where it costs microseconds: one hand-off.
 
 - :func:`on_worker_thread`: the body on the shared pool (reads, edits).
-- :func:`on_command_thread`: the body on the command threads, for the endpoints that
-  send a device a command (start, hold, resume, cancel, discomfort, jog). A command
-  waits up to ``command_timeout_s`` for its gateway: a patient's "stop, it hurts"
-  must not queue behind the reads, and a few gateways that do not answer must not
-  hold every read behind them. Such an endpoint checks its sign-in with
-  :func:`commander` (a sign-in not cached is read on the command threads too).
-  The e-stop has threads of its own again (routers/devices.py).
+- :data:`STOPS` (``@STOPS.run``, sign-in ``STOPS.require(...)``): hold, cancel and
+  the patient's discomfort, on threads of their own and not counted at the
+  admission door (admission.py), like the e-stop (which has its own again,
+  routers/devices.py): a stop never queues behind reads or other commands.
+- :data:`COMMANDS`: the other commands (start, resume, jog and its keepalive). A
+  command waits up to ``command_timeout_s`` for its gateway: gateways that do not
+  answer must not hold the reads behind them.
 
-A decorated body keeps its signature (FastAPI reads the parameters through
-``__wrapped__``) and is called with keyword arguments, as FastAPI calls an endpoint.
+A sign-in that is not cached is read on the same threads as the body
+(:class:`~rehap_webapp.auth.RequireOnOwnThreads`). A decorated body keeps its
+signature (FastAPI reads the parameters through ``__wrapped__``), is called with
+keyword arguments, as FastAPI calls an endpoint, and sees the request's context
+variables (tracing, logging).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import functools
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Awaitable, Callable, TypeVar
@@ -31,12 +35,8 @@ from starlette.concurrency import run_in_threadpool
 
 from .auth import RequireOnOwnThreads
 
-__all__ = ["COMMAND_THREADS", "commander", "on_command_thread", "on_worker_thread"]
+__all__ = ["COMMANDS", "STOPS", "OwnThreads", "on_worker_thread"]
 
-# Each may hold a pool connection only for a request the admission door let in; a command beyond
-# them waits here without one (a database session connects at its first query, on the thread).
-COMMAND_THREADS = 16
-_COMMAND_THREADS = ThreadPoolExecutor(max_workers=COMMAND_THREADS, thread_name_prefix="rehap-command")
 T = TypeVar("T")
 
 
@@ -48,14 +48,30 @@ def on_worker_thread(body: Callable[..., T]) -> Callable[..., Awaitable[T]]:
     return endpoint
 
 
-def on_command_thread(body: Callable[..., T]) -> Callable[..., Awaitable[T]]:
-    @functools.wraps(body)
-    async def endpoint(**kwargs: Any) -> T:
-        return await asyncio.get_running_loop().run_in_executor(_COMMAND_THREADS, functools.partial(body, **kwargs))
+class OwnThreads:
+    """A pool of threads for endpoints that must not wait for the shared one. Each thread may
+    hold a database connection; those that the admission door does not count are reserved there."""
 
-    return endpoint
+    def __init__(self, name: str, count: int) -> None:
+        self.count = count
+        self.executor = ThreadPoolExecutor(max_workers=count, thread_name_prefix=name)
+
+    def run(self, body: Callable[..., T]) -> Callable[..., Awaitable[T]]:
+        """The endpoint ``body`` (sync), run on these threads."""
+
+        @functools.wraps(body)
+        async def endpoint(**kwargs: Any) -> T:
+            context = contextvars.copy_context()
+            return await asyncio.get_running_loop().run_in_executor(
+                self.executor, context.run, functools.partial(body, **kwargs))
+
+        return endpoint
+
+    def require(self, *roles: str) -> RequireOnOwnThreads:
+        """The sign-in check of such an endpoint: one that is not cached is read on these threads."""
+        return RequireOnOwnThreads(self.executor, *roles)
 
 
-def commander(*roles: str) -> RequireOnOwnThreads:
-    """The sign-in check of a command endpoint: one that is not cached is read on the command threads."""
-    return RequireOnOwnThreads(_COMMAND_THREADS, *roles)
+# A command beyond these waits here without a connection (a session connects at its first query).
+COMMANDS = OwnThreads("rehap-command", 16)
+STOPS = OwnThreads("rehap-stop", 8)

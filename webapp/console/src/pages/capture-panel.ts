@@ -27,6 +27,7 @@ export function capturePanel(box: HTMLElement, context: EditorContext): () => vo
   let held: Link | null = null;
   let keepalive: number | undefined;
   let sending = false;
+  let keeping = false;
   let pending: { link: Link; value: number } | null = null;
   let lastPose: { femur_deg: number; tibia_deg: number } | null = null;
   const holdState = h("span", { id: "capture-state", class: "badge state-held" }, t("capture_released"));
@@ -60,8 +61,9 @@ export function capturePanel(box: HTMLElement, context: EditorContext): () => vo
     setHeld(link);
     jog(link, Number(sliders[link].value));
     keepalive = window.setInterval(async () => {
-      if (!held || sending) return;  // a jog in flight counts as a keep-alive
-      try { await post(`${base}/jog/keepalive`); } catch (error) { refused(error); }
+      if (!held || sending || keeping) return;  // a jog or a keep-alive in flight counts as one
+      keeping = true;
+      try { await post(`${base}/jog/keepalive`); } catch (error) { refused(error); } finally { keeping = false; }
     }, KEEPALIVE_MS);
   }
 

@@ -36,13 +36,14 @@ from ..auth import ANY_ROLE, Principal, Require, DB
 from ..control import hub_of, send
 from ..db.models import AuditEntry, Run
 from ..errors import ApiError, refusal_error, routine_errors
-from ..threads import commander, on_command_thread, on_worker_thread
+from ..threads import COMMANDS, STOPS, on_worker_thread
 from .devices import _device_id
 from .patients import get_patient, patient_limits
 
 router = APIRouter(tags=["capture"])
 
 KEEPALIVE_MS = 150  # what the console sends while a slider is held; the gateway's dead-man is 500 ms
+KEEPALIVE_TIMEOUT_S = 0.5  # an answer later than the dead-man keeps nothing alive: the thread is not held longer
 
 
 class JogIn(BaseModel):
@@ -87,8 +88,8 @@ def discomfort(request: Request, db: Session, who: Principal, device_id: str, ru
 
 
 @router.post("/api/devices/{device_id}/jog")
-@on_command_thread
-def jog(device_id: str, body: JogIn, request: Request, who: Principal = Depends(commander("therapist")),
+@COMMANDS.run
+def jog(device_id: str, body: JogIn, request: Request, who: Principal = Depends(COMMANDS.require("therapist")),
         db: Session = DB) -> dict[str, Any]:
     """Moves towards the targets (absent = keep that link); starts a jog if none runs."""
     device_id = _device_id(device_id)
@@ -103,12 +104,13 @@ def jog(device_id: str, body: JogIn, request: Request, who: Principal = Depends(
 
 
 @router.post("/api/devices/{device_id}/jog/keepalive")
-@on_command_thread
-def jog_keepalive(device_id: str, request: Request, who: Principal = Depends(commander("therapist")),
+@COMMANDS.run
+def jog_keepalive(device_id: str, request: Request, who: Principal = Depends(COMMANDS.require("therapist")),
                   db: Session = DB) -> dict[str, Any]:
     device_id = _device_id(device_id)
     command = JogKeepalive(issued_by=who.name)
-    reply = hub_of(request).command(device_id, command, timeout_s=request.app.state.settings.command_timeout_s)
+    reply = hub_of(request).command(device_id, command,
+                                    timeout_s=min(request.app.state.settings.command_timeout_s, KEEPALIVE_TIMEOUT_S))
     if not reply.accepted:
         audit.record(db, who, command.command, reply.status, device_id=device_id, refusal=reply.refusal,
                      reason=reply.reason)
@@ -118,8 +120,8 @@ def jog_keepalive(device_id: str, request: Request, who: Principal = Depends(com
 
 
 @router.post("/api/devices/{device_id}/discomfort")
-@on_command_thread
-def device_discomfort(device_id: str, request: Request, who: Principal = Depends(commander(*ANY_ROLE)),
+@STOPS.run
+def device_discomfort(device_id: str, request: Request, who: Principal = Depends(STOPS.require(*ANY_ROLE)),
                       db: Session = DB) -> dict[str, Any]:
     """The patient's stop: the device backs off and holds. Any signed-in user may press it."""
     return discomfort(request, db, who, _device_id(device_id), None)

@@ -24,7 +24,7 @@ from ..control import hub_of
 from ..db.models import Run
 from ..errors import ApiError, refusal_error
 from ..gateways import DeviceView
-from ..threads import commander, on_command_thread, on_worker_thread
+from ..threads import COMMANDS, on_worker_thread
 from .patients import get_patient, patient_limits
 from .routines import compile_text, get_version
 from .runs import RunOut, run_out
@@ -109,8 +109,8 @@ def read_device(device_id: str, request: Request, _who: Principal = Depends(Requ
 
 
 @router.post("/{device_id}/runs", response_model=RunOut, status_code=status.HTTP_201_CREATED)
-@on_command_thread
-def start_run(device_id: str, body: RunStart, request: Request, who: Principal = Depends(commander("therapist")),
+@COMMANDS.run
+def start_run(device_id: str, body: RunStart, request: Request, who: Principal = Depends(COMMANDS.require("therapist")),
               db: Session = DB) -> RunOut:
     """Runs a routine version for a patient, with the patient's limits (the gateway compiles it again).
 

@@ -22,7 +22,7 @@ from ..db.models import Patient, Routine, Run
 from ..errors import ApiError
 from ..fhir import run_bundle
 from ..report import TELEMETRY_COLUMNS, telemetry_rows
-from ..threads import commander, on_command_thread, on_worker_thread
+from ..threads import COMMANDS, STOPS, on_worker_thread
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
@@ -111,29 +111,29 @@ def _control(request: Request, db: Session, who: Principal, run_id: int, kind: A
 
 
 @router.post("/{run_id}/hold", response_model=RunOut)
-@on_command_thread
-def hold(run_id: int, request: Request, who: Principal = Depends(commander("therapist")),
+@STOPS.run
+def hold(run_id: int, request: Request, who: Principal = Depends(STOPS.require("therapist")),
          db: Session = DB) -> RunOut:
     return _control(request, db, who, run_id, Hold)
 
 
 @router.post("/{run_id}/resume", response_model=RunOut)
-@on_command_thread
-def resume(run_id: int, request: Request, who: Principal = Depends(commander("therapist")),
+@COMMANDS.run
+def resume(run_id: int, request: Request, who: Principal = Depends(COMMANDS.require("therapist")),
            db: Session = DB) -> RunOut:
     return _control(request, db, who, run_id, Resume)
 
 
 @router.post("/{run_id}/cancel", response_model=RunOut)
-@on_command_thread
-def cancel(run_id: int, request: Request, who: Principal = Depends(commander("therapist")),
+@STOPS.run
+def cancel(run_id: int, request: Request, who: Principal = Depends(STOPS.require("therapist")),
            db: Session = DB) -> RunOut:
     return _control(request, db, who, run_id, Cancel)
 
 
 @router.post("/{run_id}/discomfort")
-@on_command_thread
-def run_discomfort(run_id: int, request: Request, who: Principal = Depends(commander(*ANY_ROLE)),
+@STOPS.run
+def run_discomfort(run_id: int, request: Request, who: Principal = Depends(STOPS.require(*ANY_ROLE)),
                    db: Session = DB) -> dict[str, Any]:
     """The patient's "stop, it hurts": the device backs off and holds. Any signed-in user may
     press it (a patient's discomfort must always be reportable); audited with the angles."""
