@@ -92,6 +92,7 @@ def test_the_recorder_moves_an_unfinished_run_on_and_never_changes_a_final_state
     recorder._write([transition(3, "job-a", "failed", "fault 3"), transition(4, "job-b", "failed", "fault 4"),
                      progress(2, "job-b", "running", 0.9)])  # an already stored seq is skipped
     assert told == [(going, [1]), (ended, [2])]
+    assert web.app.state.recorder.on_stored == web.app.state.reports.stored  # the app's recorder feeds its reports
     with web.app.state.db.sessions() as session:
         a, b = session.get(Run, going), session.get(Run, ended)
         stored = sorted(session.query(RunRecord.run_id, RunRecord.seq).all())

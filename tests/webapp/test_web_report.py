@@ -11,7 +11,7 @@ import time
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from sqlalchemy import insert
+from sqlalchemy import func, insert, select
 
 from rehap_webapp.db.engine import Database
 from rehap_webapp.db.models import Patient, Routine, RoutineVersion, Run, RunRecord
@@ -218,6 +218,8 @@ def test_a_running_runs_report_asked_as_its_records_arrive_is_its_definition_ove
 def test_a_tally_fed_the_records_as_the_recorder_stores_them_is_the_one_read_back(db, records, data) -> None:
     """Reports.stored (the recorder's rows once committed, asked or not in between): each ask is the
     definition over what is stored, and a tally the rows continued is the one read from the database."""
+    if data.draw(st.booleans()):  # no hole at all, as a gateway that loses nothing sends them
+        records = [{**record, "seq": records[0]["seq"] + i} for i, record in enumerate(records)]
     cuts = sorted(data.draw(st.lists(st.integers(0, len(records)), max_size=6)))
     batches = [records[a:b] for a, b in zip([0, *cuts], [*cuts, len(records)])]
     if data.draw(st.booleans()):
@@ -233,8 +235,10 @@ def test_a_tally_fed_the_records_as_the_recorder_stores_them_is_the_one_read_bac
             fed = reports._kept[key].tally
             seqs = [r["seq"] for r in stored]
             with db.sessions() as session:
-                read = _extend_tally(session, run.id, None, fed.records, seqs[0], fed.through_seq)
-            assert (fed.through_seq, fed.records, fed.holes) == (rows[-1]["seq"], read.records, read.holes)
+                counted = session.scalar(select(func.count()).select_from(RunRecord).where(
+                    RunRecord.run_id == run.id, RunRecord.seq <= fed.through_seq))
+                read = _extend_tally(session, run.id, None, counted, seqs[0], fed.through_seq)
+            assert (fed.through_seq, fed.records, fed.holes) == (rows[-1]["seq"], counted, read.holes)
             for name, link in fed.links.items():
                 other = read.links[name]
                 assert (link.count, link.lo, link.hi, link.worst, link.turns) == (
@@ -244,17 +248,28 @@ def test_a_tally_fed_the_records_as_the_recorder_stores_them_is_the_one_read_bac
             _assert_asked_is_defined(db, reports, run, stored)
 
 
-def test_records_stored_after_an_ask_extend_its_tally_and_others_are_left_to_the_next_ask(db) -> None:
+def test_records_stored_after_an_ask_extend_its_tally_and_others_are_left_to_the_next_ask(db, monkeypatch) -> None:
     run, reports = _new_run(db), Reports()
     key = (run.id, run.created_s)
     reports.stored(run.id, _store(db, run.id, _states(0, 50)))  # nothing kept yet: nothing to extend
     assert key not in reports._kept
     with db.sessions() as session:
         reports.report(session, session.get(Run, run.id))
-    assert reports._kept[key].tally.through_seq == 49
-    reports.stored(run.id, _store(db, run.id, _states(50, 70)))
+    asked = reports._kept[key].tally
+    seen = (asked.through_seq, asked.records, asked.links["femur"].count, list(asked.links["femur"].turns))
+    held = [{**r, "state": "held"} for r in _states(60, 5)]
+    job = {"seq": 65, "topic": "job", "kind": "progress", "gateway_time_s": 0.65, "elapsed_s": 0.65}
+    reports.stored(run.id, _store(db, run.id, _states(50, 10) + held + [job] + _states(66, 54)))
+    assert (asked.through_seq, asked.records, asked.links["femur"].count, list(asked.links["femur"].turns)) == seen
+    fed = reports._kept[key].tally  # a new one: a request may still be reading the one it asked
+    assert (fed.through_seq, fed.records, fed.links["femur"].count) == (119, 120, 114)
+    added = []
+    monkeypatch.setattr(_LinkTally, "add_positions", lambda self, positions: added.extend(positions))
+    with db.sessions() as session:
+        reports.report(session, session.get(Run, run.id))
+    assert added == []  # the ask read none of them back (nor started again)
+    monkeypatch.undo()
     fed = reports._kept[key].tally
-    assert (fed.through_seq, fed.records, fed.links["femur"].count) == (119, 120, 120)
     reports.stored(run.id, _store(db, run.id, _states(120, 1) + _states(122, 3)))  # 121 missing among them
     reports.stored(run.id, _store(db, run.id, _states(130, 5)))  # not the next one (125..129 missing)
     assert reports._kept[key].tally is fed

@@ -61,12 +61,14 @@ class _Hub:
 
     def __init__(self) -> None:
         self.threads: list[str] = []
+        self.timeouts: dict[str, float] = {}
 
     def view(self, device_id):
         return SimpleNamespace(device_id=device_id, present=True, state=None, job=None)
 
     def command(self, device_id, command, timeout_s):
         self.threads.append(threading.current_thread().name)
+        self.timeouts[command.command] = timeout_s
         return CommandReply(device_id=device_id, command=command.command, status="accepted", job_id="job-1")
 
     def close(self) -> None:  # the app closes its hub as it stops
@@ -130,6 +132,7 @@ def test_commands_run_on_their_threads_and_answer_while_the_shared_pool_is_taken
             unsigned = _answer(lambda: web.anon.request(method, _url(path, run_id), json=body), 10.0)
             assert unsigned is not None and unsigned.status_code == 401
     assert web.anon.get("/api/patients", headers=auth).status_code == 200
+    assert hub.timeouts["jog_keepalive"] <= 0.5  # never held longer than the gateway's dead-man
 
 
 def test_a_stop_answers_while_every_command_thread_waits_for_its_gateway(web, patient_id, routine_id,

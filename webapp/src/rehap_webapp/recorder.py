@@ -417,10 +417,10 @@ class RunRecorder:
             by_run: dict[int, list[dict[str, Any]]] = {}
             for row in rows:  # in seq order, as sorted above
                 by_run.setdefault(row["run_id"], []).append(row)
-            try:
-                for run_id, stored in by_run.items():
+            for run_id, stored in by_run.items():
+                try:
                     self.on_stored(run_id, stored)
-            except Exception:  # committed already: a retry would store them twice
-                log.exception("after storing run records: on_stored failed")
+                except Exception:  # committed: not the batch's failure (its retry would only repeat the gaps)
+                    log.exception("after storing run %s's records: on_stored failed", run_id)
         if gap_runs:
             log.warning("the gateway could no longer give records %s", json.dumps(gap_runs))

@@ -294,13 +294,14 @@ class Reports:
                                                                  tally.holes))
 
     def report(self, db: Session, run: Run) -> dict[str, Any]:
-        count, first, last = db.execute(select(func.count(), func.min(RunRecord.seq), func.max(RunRecord.seq))
-                                        .where(RunRecord.run_id == run.id)).one()
-        key, signature = (run.id, run.created_s), (count, first, last)
-        with self._lock:
+        key = (run.id, run.created_s)
+        with self._lock:  # before the records are counted: what the recorder adds after is in the count
             kept = self._kept.get(key)
             if kept is not None:
                 self._kept.move_to_end(key)
+        count, first, last = db.execute(select(func.count(), func.min(RunRecord.seq), func.max(RunRecord.seq))
+                                        .where(RunRecord.run_id == run.id)).one()
+        signature = (count, first, last)
         if kept is not None and kept.figures is not None and kept.signature == signature:
             figures = kept.figures
         else:

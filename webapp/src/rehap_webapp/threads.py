@@ -31,6 +31,7 @@ import functools
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Awaitable, Callable, TypeVar
 
+from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from .auth import RequireOnOwnThreads
@@ -59,11 +60,19 @@ class OwnThreads:
     def run(self, body: Callable[..., T]) -> Callable[..., Awaitable[T]]:
         """The endpoint ``body`` (sync), run on these threads."""
 
+        def on_thread(**kwargs: Any) -> T:
+            try:
+                return body(**kwargs)
+            finally:  # its connection back here, not once the event loop gets to it: the stops' are not counted
+                for value in kwargs.values():
+                    if isinstance(value, Session):
+                        value.close()
+
         @functools.wraps(body)
         async def endpoint(**kwargs: Any) -> T:
             context = contextvars.copy_context()
             return await asyncio.get_running_loop().run_in_executor(
-                self.executor, context.run, functools.partial(body, **kwargs))
+                self.executor, context.run, functools.partial(on_thread, **kwargs))
 
         return endpoint
 
