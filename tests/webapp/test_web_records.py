@@ -85,13 +85,13 @@ def test_the_recorder_moves_an_unfinished_run_on_and_never_changes_a_final_state
     going, ended = run("job-a", "running"), run("job-b", "cancelled", "cancelled by the therapist")
     recorder = RunRecorder(web.app.state.db)
     told = []  # what the reports are told was stored, after each commit
-    recorder.on_stored = lambda run_id, rows: told.append((run_id, [row["seq"] for row in rows]))
+    recorder.on_stored = lambda run_id, created_s, rows, first: told.append((run_id, [row["seq"] for row in rows], first))
     recorder._jobs.update({("rig-1", "job-a"): _Job("rig-1", going), ("rig-1", "job-b"): _Job("rig-1", ended)})
     recorder._write([progress(1, "job-a", "running", 0.5), progress(2, "job-b", "running", 0.9)])
-    recorder.on_stored = lambda run_id, rows: 1 / 0  # a failure there is logged: the batch is not retried
+    recorder.on_stored = lambda *args: 1 / 0  # a failure there is logged: the batch is not retried
     recorder._write([transition(3, "job-a", "failed", "fault 3"), transition(4, "job-b", "failed", "fault 4"),
                      progress(2, "job-b", "running", 0.9)])  # an already stored seq is skipped
-    assert told == [(going, [1]), (ended, [2])]
+    assert told == [(going, [1], True), (ended, [2], True)]  # the first of each run stored
     assert web.app.state.recorder.on_stored == web.app.state.reports.stored  # the app's recorder feeds its reports
     with web.app.state.db.sessions() as session:
         a, b = session.get(Run, going), session.get(Run, ended)

@@ -227,11 +227,12 @@ def test_a_tally_fed_the_records_as_the_recorder_stores_them_is_the_one_read_bac
     run, reports, stored = _new_run(db), Reports(), []
     key = (run.id, run.created_s)
     for batch in batches:
-        kept = reports._kept.get(key)
+        kept, first = reports._kept.get(key), not stored
         rows = _store(db, run.id, batch)
-        reports.stored(run.id, rows)
+        reports.stored(run.id, run.created_s, rows, first)
         stored = sorted(stored + batch, key=lambda r: r["seq"])
-        if kept is not None and rows and all(r["seq"] == kept.tally.through_seq + 1 + i for i, r in enumerate(rows)):
+        start = rows[0]["seq"] if first and rows else kept.tally.through_seq + 1 if kept is not None else None
+        if start is not None and rows and all(r["seq"] == start + i for i, r in enumerate(rows)):
             fed = reports._kept[key].tally
             seqs = [r["seq"] for r in stored]
             with db.sessions() as session:
@@ -248,10 +249,38 @@ def test_a_tally_fed_the_records_as_the_recorder_stores_them_is_the_one_read_bac
             _assert_asked_is_defined(db, reports, run, stored)
 
 
+def test_a_runs_first_records_start_a_tally_that_its_asks_never_read_back(db, monkeypatch) -> None:
+    run, reports = _new_run(db), Reports()
+    key = (run.id, run.created_s)
+    records = _states(500, 80)
+    reports.stored(run.id, run.created_s, _store(db, run.id, records[:40]), True)
+    reports.stored(run.id, run.created_s, _store(db, run.id, records[40:]), False)
+    assert (reports._kept[key].tally.through_seq, reports._kept[key].tally.records) == (579, 80)
+    added = []
+    monkeypatch.setattr(_LinkTally, "add_positions", lambda self, positions: added.extend(positions))
+    with db.sessions() as session:
+        got = reports.report(session, session.get(Run, run.id))
+    assert added == [] and got["records"]["count"] == 80
+    monkeypatch.undo()
+    _assert_asked_is_defined(db, reports, run, records)
+    late = _states(499, 1)  # before what the tally has read: it is dropped, and the ask is right again
+    reports.stored(run.id, run.created_s, _store(db, run.id, late), False)
+    assert key not in reports._kept
+    _assert_asked_is_defined(db, reports, run, late + records)
+    other = _new_run(db)  # told "first" though it has records already: its ask starts again, and is right
+    records = _states(0, 20)
+    _store(db, other.id, records[:10])
+    reports.stored(other.id, other.created_s, _store(db, other.id, records[10:]), True)
+    _assert_asked_is_defined(db, reports, other, records)
+    unnamed = _new_run(db)  # no created_s (a run the recorder was not told of): nothing kept
+    reports.stored(unnamed.id, None, _store(db, unnamed.id, _states(0, 10)), True)
+    assert unnamed.id not in reports._key_of
+
+
 def test_records_stored_after_an_ask_extend_its_tally_and_others_are_left_to_the_next_ask(db, monkeypatch) -> None:
     run, reports = _new_run(db), Reports()
     key = (run.id, run.created_s)
-    reports.stored(run.id, _store(db, run.id, _states(0, 50)))  # nothing kept yet: nothing to extend
+    reports.stored(run.id, run.created_s, _store(db, run.id, _states(0, 50)), False)  # nothing kept: nothing to extend
     assert key not in reports._kept
     with db.sessions() as session:
         reports.report(session, session.get(Run, run.id))
@@ -259,7 +288,7 @@ def test_records_stored_after_an_ask_extend_its_tally_and_others_are_left_to_the
     seen = (asked.through_seq, asked.records, asked.links["femur"].count, list(asked.links["femur"].turns))
     held = [{**r, "state": "held"} for r in _states(60, 5)]
     job = {"seq": 65, "topic": "job", "kind": "progress", "gateway_time_s": 0.65, "elapsed_s": 0.65}
-    reports.stored(run.id, _store(db, run.id, _states(50, 10) + held + [job] + _states(66, 54)))
+    reports.stored(run.id, run.created_s, _store(db, run.id, _states(50, 10) + held + [job] + _states(66, 54)), False)
     assert (asked.through_seq, asked.records, asked.links["femur"].count, list(asked.links["femur"].turns)) == seen
     fed = reports._kept[key].tally  # a new one: a request may still be reading the one it asked
     assert (fed.through_seq, fed.records, fed.links["femur"].count) == (119, 120, 114)
@@ -270,8 +299,8 @@ def test_records_stored_after_an_ask_extend_its_tally_and_others_are_left_to_the
     assert added == []  # the ask read none of them back (nor started again)
     monkeypatch.undo()
     fed = reports._kept[key].tally
-    reports.stored(run.id, _store(db, run.id, _states(120, 1) + _states(122, 3)))  # 121 missing among them
-    reports.stored(run.id, _store(db, run.id, _states(130, 5)))  # not the next one (125..129 missing)
+    reports.stored(run.id, run.created_s, _store(db, run.id, _states(120, 1) + _states(122, 3)), False)  # 121 missing
+    reports.stored(run.id, run.created_s, _store(db, run.id, _states(130, 5)), False)  # not the next (125..129 missing)
     assert reports._kept[key].tally is fed
     with db.sessions() as session:
         got = reports.report(session, session.get(Run, run.id))

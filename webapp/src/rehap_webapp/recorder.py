@@ -47,7 +47,8 @@ HISTORY_TRIES = 3  # asking for a job's first record, before following from the 
 class _Job:
     device_id: str
     run_id: int
-    last_seq: int = 0
+    last_seq: int = 0  # 0: none of the run's records stored yet
+    created_s: float | None = None  # the run's (with its id, what names it to the reports)
 
 
 @dataclass
@@ -139,21 +140,22 @@ class RunRecorder:
         self._last_batch: list[Any] = []
         #: per device, the latest job seen live that no run of ours is for (flagged in /api/devices)
         self.unknown_jobs: dict[str, str] = {}
-        #: on_stored(run_id, rows): each run's records once committed, in seq order (the reports' tallies)
-        self.on_stored: Callable[[int, list[dict[str, Any]]], None] | None = None
+        #: on_stored(run_id, created_s, rows, first): each run's records once committed, in seq order, and
+        #: whether they are the first of the run stored (the reports' tallies)
+        self.on_stored: Callable[[int, float | None, list[dict[str, Any]], bool], None] | None = None
         self.reconcile_min_age_s = 30.0  # younger runs are left to their start command
 
     def start(self) -> None:
         """Loads the runs that were not finished, then starts writing."""
         with self.db.sessions() as session:
             unfinished = session.execute(
-                select(Run.id, Run.job_id, Run.device_id, func.max(RunRecord.seq))
+                select(Run.id, Run.job_id, Run.device_id, func.max(RunRecord.seq), Run.created_s)
                 .outerjoin(RunRecord, RunRecord.run_id == Run.id)
                 .where(Run.state.not_in(TERMINAL_JOB_STATES)).group_by(Run.id)
             ).all()
         with self._lock:
-            for run_id, job_id, device_id, last_seq in unfinished:
-                self._jobs[(device_id, job_id)] = _Job(device_id, run_id, last_seq or 0)
+            for run_id, job_id, device_id, last_seq, created_s in unfinished:
+                self._jobs[(device_id, job_id)] = _Job(device_id, run_id, last_seq or 0, created_s)
         self._thread.start()
 
     def close(self) -> None:
@@ -170,10 +172,10 @@ class RunRecorder:
         with self._lock:
             self._starting.setdefault(device_id, _Starting()).count += 1
 
-    def bind(self, device_id: str, job_id: str, run_id: int) -> None:
+    def bind(self, device_id: str, job_id: str, run_id: int, created_s: float | None = None) -> None:
         """The run row is committed: the job's records (those held too) are written."""
         with self._lock:
-            self._jobs[(device_id, job_id)] = _Job(device_id, run_id)
+            self._jobs[(device_id, job_id)] = _Job(device_id, run_id, created_s=created_s)
             held = self._done_starting(device_id)
         self._inbox.put(held)
 
@@ -355,6 +357,7 @@ class RunRecorder:
         gaps: list[tuple[str, int, int]] = []
         last_seq: dict[tuple[str, str], int] = {}
         seen: set[tuple[tuple[str, str], int]] = set()
+        runs: dict[int, tuple[float | None, bool]] = {}  # run id -> created_s, and whether none was stored before
         with self._lock:
             for item in sorted(batch, key=lambda i: (0, 0) if isinstance(i, tuple) else (1, i.seq)):
                 if isinstance(item, tuple):
@@ -370,6 +373,7 @@ class RunRecorder:
                 if item.seq <= last_seq.get(key, job.last_seq) or (key, item.seq) in seen:
                     continue
                 seen.add((key, item.seq))
+                runs.setdefault(job.run_id, (job.created_s, key not in last_seq and job.last_seq == 0))
                 last_seq[key] = item.seq
                 rows.append(_row(job.run_id, item))
                 data = item.data
@@ -418,8 +422,9 @@ class RunRecorder:
             for row in rows:  # in seq order, as sorted above
                 by_run.setdefault(row["run_id"], []).append(row)
             for run_id, stored in by_run.items():
+                created_s, first = runs[run_id]
                 try:
-                    self.on_stored(run_id, stored)
+                    self.on_stored(run_id, created_s, stored, first)
                 except Exception:  # committed: not the batch's failure (its retry would only repeat the gaps)
                     log.exception("after storing run %s's records: on_stored failed", run_id)
         if gap_runs:

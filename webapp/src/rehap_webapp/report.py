@@ -264,17 +264,28 @@ class Reports:
         self._key_of: dict[int, tuple[int, float]] = {}  # run id -> its key in _kept
         self._lock = threading.Lock()  # endpoints run on worker threads, the recorder on its own
 
-    def stored(self, run_id: int, rows: list[dict[str, Any]]) -> None:
-        """Records of a run just committed (the recorder's rows, in seq order). A kept tally they
-        continue (the first is the one after its last, and none is missing between them) takes
-        them in, so the run panel's next ask reads none of them again: the recorder has them in
-        hand, a report read them back from the database. Anything else is left to the next ask."""
+    def stored(self, run_id: int, created_s: float | None, rows: list[dict[str, Any]], first: bool) -> None:
+        """Records of a run just committed (the recorder's rows, in seq order; ``first``: none of the
+        run's was stored before). A kept tally they continue (the first is the one after its last,
+        and none is missing between them) takes them in, and the first records of a run start one,
+        so the run panel's asks read none of them again: the recorder has them in hand, a report read
+        them back from the database. Anything else is left to the next ask (whose count of the
+        records stored up to the tally's end also catches a ``first`` that was not)."""
         with self._lock:
             key = self._key_of.get(run_id)
             kept = self._kept.get(key) if key is not None else None
-            if kept is None or not rows:
+            if not rows:
+                return
+            if first and created_s is not None:  # nothing of it before these: a tally from nothing
+                key = (run_id, created_s)
+                kept = _Kept((0, None, None), None,
+                             _Tally(rows[0]["seq"] - 1, 0, {name: _LinkTally() for name in _LINKS}, []))
+            elif kept is None:
                 return
             tally = kept.tally
+            if rows[0]["seq"] <= tally.through_seq:  # a late one, in what the tally has read: it is wrong now
+                del self._kept[key]  # (the next ask's count would find it so and start again)
+                return
             if any(row["seq"] != tally.through_seq + 1 + i for i, row in enumerate(rows)):
                 return
             running = [row for row in rows if row["topic"] == "state" and row["device_state"] == "running"]
@@ -292,6 +303,8 @@ class Reports:
                 link.add_positions(row[position] for row in running)
             self._kept[key] = _Kept(kept.signature, None, _Tally(rows[-1]["seq"], tally.records + len(rows), links,
                                                                  tally.holes))
+            self._key_of[run_id] = key
+            self._trim()
 
     def report(self, db: Session, run: Run) -> dict[str, Any]:
         key = (run.id, run.created_s)
@@ -315,10 +328,7 @@ class Reports:
                     self._kept[key] = _Kept(signature, figures if ended else None, tally)
                     self._kept.move_to_end(key)
                     self._key_of[run.id] = key
-                while len(self._kept) > self.size:
-                    gone, _ = self._kept.popitem(last=False)
-                    if self._key_of.get(gone[0]) == gone:
-                        del self._key_of[gone[0]]
+                self._trim()
         figures = copy.deepcopy(figures)  # the caller may change what it is given
         return {
             "run_id": run.id, "job_id": run.job_id, "device_id": run.device_id, "patient_id": run.patient_id,
@@ -328,6 +338,14 @@ class Reports:
             "planned_s": run.planned_s,
             "records": {**figures["records"], "unavailable_from_gateway": run.gaps},
         }
+
+
+    def _trim(self) -> None:
+        """The least recently asked out, down to ``size`` (under the lock)."""
+        while len(self._kept) > self.size:
+            gone, _ = self._kept.popitem(last=False)
+            if self._key_of.get(gone[0]) == gone:
+                del self._key_of[gone[0]]
 
 
 @dataclass

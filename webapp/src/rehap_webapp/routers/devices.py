@@ -138,7 +138,7 @@ def start_run(device_id: str, body: RunStart, request: Request, who: Principal =
     db.add(run)
     db.commit()
     recorder = request.app.state.recorder
-    recorder.bind(device_id, job_id, run.id)
+    recorder.bind(device_id, job_id, run.id, run.created_s)
     audit_detail = {"routine_id": version.routine_id, "routine_version": version.version, "controller": body.controller}
     timeout_s = request.app.state.settings.command_timeout_s
     reply = hub.command(device_id, command, timeout_s=timeout_s)
