@@ -12,9 +12,9 @@ e-stop's sign-in check included (bench/scale, docs/SCALE.md).
 Fewer requests admitted than the pool has connections breaks the cycle: a
 connection is always free or held by a thread that is running, so a worker
 that waits for one gets it. (Since threads.py the answers are checked on the
-event loop, so that cycle no longer forms; the door still keeps the e-stop's
-connections free for HTTP and a burst of requests from queuing for connections.) The wait here is an ``asyncio.Semaphore`` (no
-thread, no connection); WebSockets (no response to validate), pages outside
+event loop, so that cycle no longer forms; the door still keeps the stops'
+connections free of HTTP requests, and a burst from queuing for connections.)
+The wait here is an ``asyncio.Semaphore`` (no thread, no connection); WebSockets (no response to validate), pages outside
 ``/api/`` and the stops (the e-stop, hold, cancel and discomfort: threads of
 their own, and they must never queue behind anything) are not counted.
 """
