@@ -339,7 +339,6 @@ class Reports:
             "records": {**figures["records"], "unavailable_from_gateway": run.gaps},
         }
 
-
     def _trim(self) -> None:
         """The least recently asked out, down to ``size`` (under the lock)."""
         while len(self._kept) > self.size:
