@@ -8,8 +8,7 @@ import asyncio
 import pytest
 
 from rehap_webapp.admission import Admission, admission_limit
-from rehap_webapp.routers.devices import ESTOP_THREADS
-from rehap_webapp.threads import STOPS
+from rehap_webapp.threads import ESTOP, STOPS
 
 NEVER_COUNTED = ["/api/devices/rig-1/estop", "/api/devices/rig-1/discomfort", "/api/runs/7/hold",
                  "/api/runs/7/cancel", "/api/runs/7/discomfort", "/", "/teach/"]
@@ -20,7 +19,7 @@ COUNTED = ["/api/runs/7", "/api/runs/7/resume", "/api/devices/rig-1/runs", "/api
 def test_the_limit_leaves_the_uncounted_their_connections(web) -> None:
     assert admission_limit(50, 16) == 34 and admission_limit(10, 16) == 1 and admission_limit(None, 16) is None
     door = next(m for m in web.app.user_middleware if m.cls is Admission)
-    assert door.kwargs["limit"] == web.app.state.db.connections - ESTOP_THREADS - STOPS.count
+    assert door.kwargs["limit"] == web.app.state.db.connections - ESTOP.count - STOPS.count
 
 
 @pytest.mark.parametrize("path", NEVER_COUNTED + COUNTED)

@@ -49,9 +49,10 @@ def test_the_command_endpoints_check_their_sign_in_on_their_threads(web) -> None
     found = {}
     for method, path, route in _api_routes(web.app):
         requirement = _requirement(route.dependant)
-        if isinstance(requirement, RequireOnOwnThreads) and "estop" not in path:
+        if isinstance(requirement, RequireOnOwnThreads):
             found[(method, path)] = requirement.executor
-    assert found == {key: pools[name] for key, (name, _) in COMMANDS.items()}
+    assert found == {**{key: pools[name] for key, (name, _) in COMMANDS.items()},
+                     ("POST", "/api/devices/{device_id}/estop"): threads.ESTOP.executor}
 
 
 class _Hub:

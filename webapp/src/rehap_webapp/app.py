@@ -33,7 +33,7 @@ from .routers import teach as teach_router
 from .session_cache import SessionCache
 from .settings import WebSettings
 from .teach import TeachServer
-from .threads import STOPS, on_worker_thread
+from .threads import ESTOP, STOPS, on_worker_thread
 from .timing import ServerTiming
 
 __all__ = ["create_app"]
@@ -86,7 +86,7 @@ def create_app(settings: WebSettings, zenoh: ZenohSettings | None = None) -> Fas
         app.state.hub.add_listener(app.state.live.publish)
     app.state.teach = TeachServer(device_state=teach_router.device_pose_reader(app.state.hub))
     install_handlers(app)
-    app.add_middleware(Admission, limit=admission_limit(db.connections, devices.ESTOP_THREADS + STOPS.count))
+    app.add_middleware(Admission, limit=admission_limit(db.connections, ESTOP.count + STOPS.count))
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)  # before routing and authentication
     app.add_middleware(ServerTiming)  # outermost: the admission door's wait is the app's time too
     for module in (auth, preferences, patients, routines, devices, runs, capture):

@@ -11,7 +11,7 @@ the answer on the event loop, where it costs microseconds: one hand-off.
 - :data:`STOPS` (``@STOPS.run``, sign-in ``STOPS.require(...)``): hold, cancel and
   the patient's discomfort, on threads of their own and not counted at the
   admission door (admission.py), like the e-stop (which has its own again,
-  routers/devices.py): a stop never queues behind reads or other commands.
+  :data:`ESTOP`): a stop never queues behind reads or other commands.
 - :data:`COMMANDS`: the other commands (start, resume, jog and its keepalive). A
   command waits up to ``command_timeout_s`` for its gateway: gateways that do not
   answer must not hold the reads behind them.
@@ -36,7 +36,7 @@ from starlette.concurrency import run_in_threadpool
 
 from .auth import RequireOnOwnThreads
 
-__all__ = ["COMMANDS", "STOPS", "OwnThreads", "on_worker_thread"]
+__all__ = ["COMMANDS", "ESTOP", "STOPS", "OwnThreads", "on_worker_thread"]
 
 T = TypeVar("T")
 
@@ -57,6 +57,12 @@ class OwnThreads:
         self.count = count
         self.executor = ThreadPoolExecutor(max_workers=count, thread_name_prefix=name)
 
+    async def call(self, function: Callable[..., T], /, *args: Any, **kwargs: Any) -> T:
+        """``function(*args, **kwargs)`` on these threads, with the request's context variables."""
+        context = contextvars.copy_context()
+        return await asyncio.get_running_loop().run_in_executor(
+            self.executor, context.run, functools.partial(function, *args, **kwargs))
+
     def run(self, body: Callable[..., T]) -> Callable[..., Awaitable[T]]:
         """The endpoint ``body`` (sync), run on these threads."""
 
@@ -70,9 +76,7 @@ class OwnThreads:
 
         @functools.wraps(body)
         async def endpoint(**kwargs: Any) -> T:
-            context = contextvars.copy_context()
-            return await asyncio.get_running_loop().run_in_executor(
-                self.executor, context.run, functools.partial(on_thread, **kwargs))
+            return await self.call(on_thread, **kwargs)
 
         return endpoint
 
@@ -84,3 +88,4 @@ class OwnThreads:
 # A command beyond these waits here without a connection (a session connects at its first query).
 COMMANDS = OwnThreads("rehap-command", 16)
 STOPS = OwnThreads("rehap-stop", 8)
+ESTOP = OwnThreads("rehap-estop", 8)  # the e-stop's alone (routers/devices.py): async, it calls them itself

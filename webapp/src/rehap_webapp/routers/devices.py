@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import asyncio
 import time
 import uuid
-from concurrent.futures import ThreadPoolExecutor
-from functools import partial
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Request, status
@@ -19,12 +16,12 @@ from rehap_gateway.api.keys import validate_device_id
 from rehap_gateway.api.models import TERMINAL_JOB_STATES, Cancel, Estop, StartJob
 
 from .. import audit
-from ..auth import ANY_ROLE, Principal, Require, RequireOnOwnThreads, DB
+from ..auth import ANY_ROLE, Principal, Require, DB
 from ..control import hub_of
 from ..db.models import Run
 from ..errors import ApiError, refusal_error
 from ..gateways import DeviceView
-from ..threads import COMMANDS, on_worker_thread
+from ..threads import COMMANDS, ESTOP, on_worker_thread
 from .patients import get_patient, patient_limits
 from .routines import compile_text, get_version
 from .runs import RunOut, run_out
@@ -186,13 +183,9 @@ def start_run(device_id: str, body: RunStart, request: Request, who: Principal =
                    refusal=reply.refusal, run_id=run.id, job_id=job_id)
 
 
-ESTOP_THREADS = 8  # each may hold a pool connection: the admission limit leaves them that many
-_ESTOP_THREADS = ThreadPoolExecutor(max_workers=ESTOP_THREADS, thread_name_prefix="rehap-estop")  # never the shared pool
-
-
 @router.post("/{device_id}/estop")
 async def estop(device_id: str, request: Request,
-                who: Principal = Depends(RequireOnOwnThreads(_ESTOP_THREADS, *ANY_ROLE))) -> dict[str, Any]:
+                who: Principal = Depends(ESTOP.require(*ANY_ROLE))) -> dict[str, Any]:
     """Emergency stop: motors off at once. Any signed-in user may press it.
 
     Async, on threads of its own (authentication included): it never waits for the pool the other
@@ -200,13 +193,11 @@ async def estop(device_id: str, request: Request,
     after."""
     device_id = _device_id(device_id)
     hub = hub_of(request)
-    loop = asyncio.get_running_loop()
     view = hub.view(device_id)
     job_id = view.state.job_id if view is not None and view.state is not None else None
     timeout_s = request.app.state.settings.command_timeout_s
-    reply = await loop.run_in_executor(_ESTOP_THREADS, partial(hub.command, device_id, Estop(issued_by=who.name),
-                                                               timeout_s=timeout_s))
-    run_id = await loop.run_in_executor(_ESTOP_THREADS, _audit_estop, request, who, device_id, reply.job_id or job_id, reply)
+    reply = await ESTOP.call(hub.command, device_id, Estop(issued_by=who.name), timeout_s=timeout_s)
+    run_id = await ESTOP.call(_audit_estop, request, who, device_id, reply.job_id or job_id, reply)
     if not reply.accepted:
         raise refusal_error(reply)
     return {"device_id": device_id, "status": reply.status, "job_id": reply.job_id, "run_id": run_id}
